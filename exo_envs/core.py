@@ -1,0 +1,126 @@
+"""The Ex-BMDP environment base: ground truth for evaluation, action checks, rendering.
+
+Every environment in :mod:`exo_envs` is an Exogenous Block MDP: the observation mixes a
+small control-endogenous state ``s`` (moved deterministically by the action) with
+exogenous noise ``e`` that no action affects. Subclasses expose the true endogenous
+dynamics so that learned representations can be scored against exact ground truth:
+
+* ``num_endo_states`` and ``endo_transition(s, a) -> s'`` on the unwrapped env;
+* ``info["endo_state"]`` and ``info["exo_state"]`` after every ``reset`` and ``step``.
+
+The learner never reads them; metrics do.
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from typing import Any, Generic, TypeVar
+
+import gymnasium as gym
+import numpy as np
+
+from exo_envs.maze import reachable_states
+from exo_envs.viewer import HumanViewer
+
+ObsType = TypeVar("ObsType")
+
+RENDER_MODES = ("rgb_array", "human")
+
+
+class ExoBMDPEnv(gym.Env[ObsType, np.int64], Generic[ObsType]):
+    """Base class of the Ex-BMDP environments: subclasses define the dynamics and frames."""
+
+    metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": 10}
+    action_space: gym.spaces.Discrete
+
+    def __init__(self, render_mode: str | None = None) -> None:
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(
+                f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        self._viewer: HumanViewer | None = None
+
+    # ------------------------------------------------------------ ground truth
+    @property
+    @abstractmethod
+    def num_endo_states(self) -> int:
+        """How many control-endogenous states there are (ids ``0 .. num_endo_states-1``)."""
+
+    @abstractmethod
+    def endo_transition(self, state: int, action: int) -> int:
+        """The endogenous state that ``action`` leads to from ``state`` (deterministic)."""
+
+    @property
+    @abstractmethod
+    def endo_start_state(self) -> int:
+        """An endogenous state the controlled agent can start in (the root of reachability)."""
+
+    def endo_transition_table(self) -> np.ndarray:
+        """``int64[num_endo_states, num_actions]``: ``endo_transition`` for every pair."""
+        n_actions = int(self.action_space.n)
+        return np.array(
+            [
+                [self.endo_transition(s, a) for a in range(n_actions)]
+                for s in range(self.num_endo_states)
+            ],
+            dtype=np.int64,
+        )
+
+    def reachable_endo_states(self) -> list[int]:
+        """Sorted ids of the endogenous states reachable from :attr:`endo_start_state`."""
+        table = self.endo_transition_table()
+        return reachable_states(table, self.endo_start_state).tolist()
+
+    # ------------------------------------------------------------ actions
+    def _check_action(self, action: Any) -> int:
+        """Return ``action`` as an ``int``, or raise naming the allowed values."""
+        n = int(self.action_space.n)
+        if isinstance(action, np.ndarray) and action.shape in ((), (1,)):
+            action = action.reshape(()).item() if action.dtype.kind in "iu" else action
+        if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
+            raise TypeError(
+                f"action must be an integer in [0, {n}) for {type(self).__name__}, "
+                f"got {action!r} of type {type(action).__name__}"
+            )
+        if not 0 <= action < n:
+            raise ValueError(
+                f"action must be in [0, {n}) for {type(self).__name__}"
+                f" ({self.action_names()}), got {action}"
+            )
+        return int(action)
+
+    def action_names(self) -> list[str]:
+        """Human-readable names of the actions, index by index."""
+        return [str(a) for a in range(int(self.action_space.n))]
+
+    # ------------------------------------------------------------ rendering
+    @abstractmethod
+    def _render_frame(self) -> np.ndarray:
+        """The current RGB frame as ``uint8[H, W, 3]``."""
+
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: return the frame; ``human``: show it in a pygame window."""
+        if self.render_mode is None:
+            gym.logger.warn(
+                "render() called without a render_mode; pass render_mode='rgb_array' or "
+                "'human' to gym.make"
+            )
+            return None
+        frame = self._render_frame()
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._viewer is None:
+            self._viewer = HumanViewer(type(self).__name__, frame.shape)
+        self._viewer.show(frame, fps=self.metadata["render_fps"])
+        return None
+
+    def close(self) -> None:
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_viewer"] = None  # a pygame window does not survive pickling
+        return state
