@@ -97,11 +97,15 @@ class MazeRenderer:
         ).astype(np.uint8)
         offsets = np.cumsum([0] + [layout.shape[1] for layout in self.layouts[:-1]])
         total_width = self._base_grid.shape[1]
-        # flat index of each (maze, state) cell in the concatenated grid
-        self._grid_index = [
-            layout.cells[:, 0] * total_width + layout.cells[:, 1] + offset
-            for layout, offset in zip(self.layouts, offsets, strict=True)
-        ]
+        # flat grid index of the cell of state s in maze m: _grid_index[_state_offset[m] + s]
+        self._grid_index = np.concatenate(
+            [
+                layout.cells[:, 0] * total_width + layout.cells[:, 1] + offset
+                for layout, offset in zip(self.layouts, offsets, strict=True)
+            ]
+        )
+        sizes = [layout.num_states for layout in self.layouts]
+        self._state_offset = np.cumsum([0, *sizes[:-1]]).astype(np.int64)
 
     @property
     def pixel_shape(self) -> tuple[int, int, int]:
@@ -120,6 +124,5 @@ class MazeRenderer:
     def grid(self, states: np.ndarray) -> np.ndarray:
         """``uint8[H, W * num_mazes]``: 0 free, 1 wall cell, 2 agent."""
         grid = self._base_grid.copy()
-        flat = [index[state] for index, state in zip(self._grid_index, states, strict=True)]
-        grid.flat[flat] = GRID_AGENT
+        np.put(grid, self._grid_index[self._state_offset + states], GRID_AGENT)
         return grid

@@ -21,6 +21,7 @@ from exo_envs.maze import LAYOUTS, MOVE_NAMES, NUM_MOVES, MazeLayout
 from exo_envs.maze_render import MazeRenderer
 
 OBS_TYPES = ("pixels", "grid")
+EXO_BLOCK = 1024
 
 LayoutSpec = str | Sequence[str] | MazeLayout
 
@@ -141,7 +142,13 @@ class MultiMazeEnv(ExoBMDPEnv[np.ndarray]):
         self.renderer = MazeRenderer(self.layouts, tile_size)
         controlled = self.layouts[0]
         self._tables = [layout.transition_table() for layout in self.layouts]
-        self._exo_tables = np.stack(self._tables[1:]) if num_exo else None
+        # all exogenous tables in one flat array: next = flat[offset[m] + 4 * state + move]
+        self._exo_flat = np.concatenate([t.ravel() for t in self._tables[1:]] or [np.zeros(0)])
+        sizes = [t.size for t in self._tables[1:]]
+        self._exo_offsets = np.cumsum([0, *sizes[:-1]]).astype(np.int64)
+        self._exo_moves = np.zeros((0, num_exo), dtype=np.int64)  # pre-drawn random moves
+        self._exo_cursor = 0
+        self._cells = [tuple(int(v) for v in cell) for cell in controlled.cells]
         self._reset_state = (
             0 if reset_cell is None else self._cell_state(self.config.reset_cell, "reset_cell")
         )
@@ -166,7 +173,9 @@ class MultiMazeEnv(ExoBMDPEnv[np.ndarray]):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
                 raise TypeError(f"{name} must be an int, got {value!r}")
         if config.num_exo < 0:
-            raise ValueError(f"num_exo must be >= 0 (0 means no exogenous mazes), got {config.num_exo}")
+            raise ValueError(
+                f"num_exo must be >= 0 (0 means no exogenous mazes), got {config.num_exo}"
+            )
         if config.num_reset_actions < 0:
             raise ValueError(f"num_reset_actions must be >= 0, got {config.num_reset_actions}")
 
@@ -197,14 +206,14 @@ class MultiMazeEnv(ExoBMDPEnv[np.ndarray]):
 
     def cell_of(self, state: int) -> tuple[int, int]:
         """The (row, col) of endogenous state ``state`` in the controlled maze."""
-        row, col = self.layouts[0].cells[state]
-        return int(row), int(col)
+        return self._cells[state]
 
     # ------------------------------------------------------------ Gymnasium API
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
+        self._exo_moves, self._exo_cursor = self._exo_moves[:0], 0
         rng = self.np_random
         for i, layout in enumerate(self.layouts):
             self._states[i] = rng.integers(layout.num_states)
@@ -215,14 +224,11 @@ class MultiMazeEnv(ExoBMDPEnv[np.ndarray]):
             self._states[0] = rng.choice(others)
         return self._observation(), self._info()
 
-    def step(
-        self, action: Any
-    ) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+    def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         action = self._check_action(action)
         self._states[0] = self.endo_transition(int(self._states[0]), action)
-        if self._exo_tables is not None:
-            moves = self.np_random.integers(NUM_MOVES, size=len(self._states) - 1)
-            self._states[1:] = self._exo_tables[np.arange(len(moves)), self._states[1:], moves]
+        if self.config.num_exo:
+            self._states[1:] = self._exo_flat[NUM_MOVES * self._states[1:] + self._next_moves()]
         info = self._info()
         reward, terminated = 0.0, False
         if self._goal_state is not None:
@@ -230,6 +236,18 @@ class MultiMazeEnv(ExoBMDPEnv[np.ndarray]):
             reward = 1.0 if terminated else 0.0
             info["is_success"] = terminated
         return self._observation(), reward, terminated, False, info
+
+    def _next_moves(self) -> np.ndarray:
+        """The exogenous agents' moves for this step, plus their table offsets.
+
+        Drawing one random block from ``np_random`` per ``EXO_BLOCK`` steps is much cheaper
+        than one small draw per step; the sequence is still fixed by the seed.
+        """
+        if self._exo_cursor == len(self._exo_moves):
+            moves = self.np_random.integers(NUM_MOVES, size=(EXO_BLOCK, self.config.num_exo))
+            self._exo_moves, self._exo_cursor = moves + self._exo_offsets, 0
+        self._exo_cursor += 1
+        return self._exo_moves[self._exo_cursor - 1]
 
     def _observation(self) -> np.ndarray:
         if self.config.obs_type == "pixels":
@@ -240,7 +258,7 @@ class MultiMazeEnv(ExoBMDPEnv[np.ndarray]):
         return {
             "endo_state": int(self._states[0]),
             "exo_state": self._states[1:].copy(),
-            "agent_pos": self.cell_of(int(self._states[0])),
+            "agent_pos": self._cells[self._states[0]],
         }
 
     def _render_frame(self) -> np.ndarray:

@@ -32,7 +32,9 @@ def _unexpected(records: list[warnings.WarningMessage]) -> list[str]:
 
 def make_small(env_id: str, **kwargs):
     """The registered env with small, fast settings where the env family has them."""
-    return gym.make(env_id, **{**SMALL_KWARGS.get(env_id.split("/")[1].split("-")[0], {}), **kwargs})
+    return gym.make(
+        env_id, **{**SMALL_KWARGS.get(env_id.split("/")[1].split("-")[0], {}), **kwargs}
+    )
 
 
 SMALL_KWARGS: dict[str, dict] = {}

@@ -1,0 +1,90 @@
+"""Environment steps per second on this machine, beside MiniGrid's RGB rendering.
+
+Usage:
+    python benchmarks/env_speed.py [--steps N] [--json PATH]
+
+Each configuration is made through ``gym.make`` (with its usual wrappers, as a user gets
+it), reset once and stepped with uniformly random actions; the figure is the median of
+three timed runs. MiniGrid's ``MiniGrid-FourRooms-v0`` with ``RGBImgObsWrapper`` runs in
+the same process for a ratio (``pip install -e ".[bench]"``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections.abc import Callable
+
+import gymnasium as gym
+import numpy as np
+
+import exo_envs  # noqa: F401  (registers the ids)
+
+CONFIGS: list[tuple[str, str, dict]] = [
+    # (label, env id, kwargs)
+    ("NineMaze pixels 80x720", "ExoEnvs/NineMaze-v0", {"obs_type": "pixels"}),
+    ("NineMaze grid 6x54", "ExoEnvs/NineMaze-v0", {"obs_type": "grid"}),
+    ("ResetMaze pixels 80x720", "ExoEnvs/ResetMaze-v0", {"obs_type": "pixels"}),
+    ("ResetMaze grid 11x99", "ExoEnvs/ResetMaze-v0", {"obs_type": "grid"}),
+]
+"""Every configuration timed; other environments add their rows here."""
+
+
+def steps_per_second(make: Callable[[], gym.Env], steps: int, repeats: int = 3) -> float:
+    env = make()
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    actions = rng.integers(env.action_space.n, size=steps).tolist()
+    rates = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for action in actions:
+            _, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                env.reset()
+        rates.append(steps / (time.perf_counter() - start))
+    env.close()
+    return float(np.median(rates))
+
+
+def minigrid_maker() -> Callable[[], gym.Env] | None:
+    try:
+        import minigrid  # noqa: F401
+        from minigrid.wrappers import RGBImgObsWrapper
+    except ImportError:
+        return None
+    return lambda: RGBImgObsWrapper(gym.make("MiniGrid-FourRooms-v0"))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=5000)
+    parser.add_argument("--json", default=None, help="also write the figures to this file")
+    args = parser.parse_args()
+
+    results: dict[str, float] = {}
+    reference = minigrid_maker()
+    if reference is not None:
+        results["MiniGrid-FourRooms-v0 RGBImgObsWrapper"] = steps_per_second(
+            reference, max(500, args.steps // 5)
+        )
+    else:
+        print("minigrid not installed: pip install -e '.[bench]' for the reference ratio")
+    for label, env_id, kwargs in CONFIGS:
+        results[label] = steps_per_second(
+            lambda env_id=env_id, kwargs=kwargs: gym.make(env_id, **kwargs), args.steps
+        )
+
+    base = results.get("MiniGrid-FourRooms-v0 RGBImgObsWrapper")
+    print(f"{'configuration':<42} {'steps/s':>10} {'x MiniGrid-RGB':>15}")
+    for label, rate in results.items():
+        ratio = f"{rate / base:>15.1f}" if base else f"{'-':>15}"
+        print(f"{label:<42} {rate:>10,.0f} {ratio}")
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump(results, handle, indent=2)
+
+
+if __name__ == "__main__":
+    main()
