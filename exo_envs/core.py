@@ -14,7 +14,7 @@ The learner never reads them; metrics do.
 from __future__ import annotations
 
 from abc import abstractmethod
-from typing import Any, Generic, TypeVar
+from typing import Any, ClassVar, Generic, TypeVar
 
 import gymnasium as gym
 import numpy as np
@@ -30,7 +30,7 @@ RENDER_MODES = ("rgb_array", "human")
 class ExoBMDPEnv(gym.Env[ObsType, np.int64], Generic[ObsType]):
     """Base class of the Ex-BMDP environments: subclasses define the dynamics and frames."""
 
-    metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": 10}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 10}
     action_space: gym.spaces.Discrete
 
     def __init__(self, render_mode: str | None = None) -> None:

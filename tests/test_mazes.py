@@ -57,7 +57,7 @@ def test_nine_mazes_are_fixed_distinct_and_connected():
 
 
 def test_drawing_round_trip():
-    for layout in nine_mazes() + [four_rooms()]:
+    for layout in [*nine_mazes(), four_rooms()]:
         again = MazeLayout.from_drawing(layout.drawing().splitlines())
         np.testing.assert_array_equal(again.transition_table(), layout.transition_table())
 
