@@ -27,6 +27,8 @@ CONFIGS: list[tuple[str, str, dict]] = [
     ("NineMaze grid 6x54", "ExoEnvs/NineMaze-v0", {"obs_type": "grid"}),
     ("ResetMaze pixels 80x720", "ExoEnvs/ResetMaze-v0", {"obs_type": "pixels"}),
     ("ResetMaze grid 11x99", "ExoEnvs/ResetMaze-v0", {"obs_type": "grid"}),
+    ("HouseNav stack 12x32x32", "ExoEnvs/HouseNav-v0", {}),
+    ("HouseNav tiled 32x384", "ExoEnvs/HouseNav-v0", {"obs_layout": "tiled"}),
 ]
 """Every configuration timed; other environments add their rows here."""
 

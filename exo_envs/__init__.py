@@ -17,11 +17,16 @@ from __future__ import annotations
 from gymnasium.envs.registration import register, registry
 
 from exo_envs.core import ExoBMDPEnv
+from exo_envs.house import HouseNavConfig, HouseNavEnv
+from exo_envs.house_layout import HouseLayout
 from exo_envs.maze import MazeLayout
 from exo_envs.multi_maze import MultiMazeConfig, MultiMazeEnv, NineMazeEnv, ResetMazeEnv
 
 __all__ = [
     "ExoBMDPEnv",
+    "HouseLayout",
+    "HouseNavConfig",
+    "HouseNavEnv",
     "MazeLayout",
     "MultiMazeConfig",
     "MultiMazeEnv",
@@ -44,6 +49,12 @@ ENV_SPECS: dict[str, dict] = {
         "entry_point": "exo_envs.multi_maze:ResetMazeEnv",
         "kwargs": {"goal": [9, 9]},
         "max_episode_steps": 200,
+    },
+    "ExoEnvs/HouseNav-v0": {"entry_point": "exo_envs.house:HouseNavEnv"},
+    "ExoEnvs/HouseNavGoal-v0": {
+        "entry_point": "exo_envs.house:HouseNavEnv",
+        "kwargs": {"goal": 33},
+        "max_episode_steps": 100,
     },
 }
 """Every registered id and its registration arguments (kwargs are JSON-serialisable)."""

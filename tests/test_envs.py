@@ -37,7 +37,12 @@ def make_small(env_id: str, **kwargs):
     )
 
 
-SMALL_KWARGS: dict[str, dict] = {}
+SMALL_KWARGS: dict[str, dict] = {
+    # SB3's checker wants 3-D images at least 36 pixels high; the default stack is 4-D
+    # (tests/test_house.py checks it separately)
+    "HouseNav": {"obs_layout": "tiled", "view_size": 36},
+    "HouseNavGoal": {"obs_layout": "tiled", "view_size": 36},
+}
 
 
 def test_registry_lists_the_maze_envs():
