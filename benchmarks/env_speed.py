@@ -29,6 +29,8 @@ CONFIGS: list[tuple[str, str, dict]] = [
     ("ResetMaze grid 11x99", "ExoEnvs/ResetMaze-v0", {"obs_type": "grid"}),
     ("HouseNav stack 12x32x32", "ExoEnvs/HouseNav-v0", {}),
     ("HouseNav tiled 32x384", "ExoEnvs/HouseNav-v0", {"obs_layout": "tiled"}),
+    ("DistractorArm 64x64, all distractors", "ExoEnvs/DistractorArmSmall-v0", {}),
+    ("DistractorArm 256x256, all distractors", "ExoEnvs/DistractorArm-v0", {}),
 ]
 """Every configuration timed; other environments add their rows here."""
 

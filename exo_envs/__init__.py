@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry
 
+from exo_envs.arm import DistractorArmConfig, DistractorArmEnv
 from exo_envs.core import ExoBMDPEnv
 from exo_envs.house import HouseNavConfig, HouseNavEnv
 from exo_envs.house_layout import HouseLayout
@@ -23,6 +24,8 @@ from exo_envs.maze import MazeLayout
 from exo_envs.multi_maze import MultiMazeConfig, MultiMazeEnv, NineMazeEnv, ResetMazeEnv
 
 __all__ = [
+    "DistractorArmConfig",
+    "DistractorArmEnv",
     "ExoBMDPEnv",
     "HouseLayout",
     "HouseNavConfig",
@@ -55,6 +58,16 @@ ENV_SPECS: dict[str, dict] = {
         "entry_point": "exo_envs.house:HouseNavEnv",
         "kwargs": {"goal": 33},
         "max_episode_steps": 100,
+    },
+    "ExoEnvs/DistractorArm-v0": {"entry_point": "exo_envs.arm:DistractorArmEnv"},
+    "ExoEnvs/DistractorArmSmall-v0": {
+        "entry_point": "exo_envs.arm:DistractorArmEnv",
+        "kwargs": {"image_size": 64},
+    },
+    "ExoEnvs/DistractorArmGoal-v0": {
+        "entry_point": "exo_envs.arm:DistractorArmEnv",
+        "kwargs": {"image_size": 64, "goal": 0},
+        "max_episode_steps": 50,
     },
 }
 """Every registered id and its registration arguments (kwargs are JSON-serialisable)."""

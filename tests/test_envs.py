@@ -42,6 +42,8 @@ SMALL_KWARGS: dict[str, dict] = {
     # (tests/test_house.py checks it separately)
     "HouseNav": {"obs_layout": "tiled", "view_size": 36},
     "HouseNavGoal": {"obs_layout": "tiled", "view_size": 36},
+    # 256x256 is slow for the PPO smoke run; tests/test_arm.py checks the default size
+    "DistractorArm": {"image_size": 64},
 }
 
 
