@@ -1,10 +1,98 @@
-"""The ``acstate`` command line."""
+"""The ``acstate`` command line.
+
+* ``acstate discover [ENV_ID]``: collect random-policy data, train AC-State, evaluate on
+  a fresh held-out trajectory and write the encoder, metrics and plots;
+* ``acstate evaluate ENCODER [ENV_ID]``: score a saved encoder on new trajectories;
+* ``acstate demo``: make each registered env, step it and save a frame.
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 from collections.abc import Sequence
 from pathlib import Path
+
+DEFAULT_ENV_ID = "ExoEnvs/NineMaze-v0"
+DEFAULT_ENV_KWARGS = {"obs_type": "grid"}
+
+
+def _env_kwargs(args: argparse.Namespace) -> dict:
+    try:
+        kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
+    except json.JSONDecodeError as error:
+        raise SystemExit(
+            f'--env-kwargs must be a JSON object, e.g. \'{{"obs_type": "grid"}}\': {error}'
+        ) from None
+    if args.env_id is None:
+        return {**DEFAULT_ENV_KWARGS, **kwargs}
+    return kwargs
+
+
+def _train_config(args: argparse.Namespace):
+    from acstate_wrapper.bottleneck import BottleneckConfig
+    from acstate_wrapper.training import TrainConfig
+
+    config = TrainConfig(seed=args.seed)
+    bottleneck = config.bottleneck
+    if args.n_codes is not None:
+        bottleneck = dataclasses.replace(bottleneck, n_codes=args.n_codes)
+    overrides = {"bottleneck": BottleneckConfig(**dataclasses.asdict(bottleneck))}
+    for name in ("steps", "max_k", "objective"):
+        if getattr(args, name) is not None:
+            overrides[name] = getattr(args, name)
+    if args.encoder is not None:
+        overrides["encoder"] = dataclasses.replace(config.encoder, kind=args.encoder)
+    return dataclasses.replace(config, **overrides)
+
+
+def discover(args: argparse.Namespace) -> None:
+    """Discover the control-endogenous latent state of an environment."""
+    from acstate_wrapper.discovery import discover as run_discovery
+
+    env_id = args.env_id or DEFAULT_ENV_ID
+    out = Path(args.out or f"runs/discover/{env_id.split('/')[-1]}")
+    _, report = run_discovery(
+        env_id,
+        samples=args.samples,
+        seed=args.seed,
+        env_kwargs=_env_kwargs(args),
+        config=_train_config(args),
+        out=out,
+        eval_samples=args.eval_samples,
+        progress=not args.quiet,
+    )
+    print(f"AC-State on {env_id} {json.dumps(report.env_kwargs)}, {args.samples} samples\n")
+    print(report.table())
+    print(f"\nencoder, metrics.json, report.md and plots written to {out}/")
+
+
+def evaluate(args: argparse.Namespace) -> None:
+    """Score a saved encoder on fresh trajectories of an environment."""
+    from acstate_wrapper.checkpoint import load_model, read_config
+    from acstate_wrapper.data import collect_random
+    from acstate_wrapper.discovery import HELD_OUT_SEED_OFFSET, make_env, score
+
+    extra = read_config(args.encoder).get("extra", {})
+    env_id = args.env_id or extra.get("env_id") or DEFAULT_ENV_ID
+    kwargs = json.loads(args.env_kwargs) if args.env_kwargs else extra.get("env_kwargs", {})
+    model = load_model(args.encoder)
+    env = make_env(env_id, kwargs)
+    if env.observation_space.shape != model.config.obs_shape:
+        raise SystemExit(
+            f"the encoder expects observations of shape {model.config.obs_shape}, {env_id} with "
+            f"{kwargs} gives {env.observation_space.shape}; pass the env kwargs it was trained with"
+        )
+    mapping = collect_random(env, args.samples, seed=args.seed, progress=not args.quiet)
+    test = collect_random(
+        make_env(env_id, kwargs),
+        args.samples,
+        seed=args.seed + HELD_OUT_SEED_OFFSET,
+        progress=not args.quiet,
+    )
+    metrics, _, _, _ = score(model, mapping, test, env)
+    print(json.dumps(metrics.as_dict(), indent=2))
 
 
 def demo(args: argparse.Namespace) -> None:
@@ -27,20 +115,55 @@ def demo(args: argparse.Namespace) -> None:
         print(f"{env_id}: {args.steps} steps, frame saved to {path}")
 
 
+def _add_env_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--env-kwargs", default=None, help="gym.make kwargs as JSON")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="acstate", description=__doc__)
+    parser = argparse.ArgumentParser(prog="acstate", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
-    demo_parser = commands.add_parser("demo", help=demo.__doc__)
-    demo_parser.add_argument("--steps", type=int, default=20)
-    demo_parser.add_argument("--seed", type=int, default=0)
-    demo_parser.add_argument("--out", default="runs/demo")
-    demo_parser.set_defaults(run=demo)
+
+    d = commands.add_parser("discover", help=discover.__doc__, description=discover.__doc__)
+    d.add_argument(
+        "env_id",
+        nargs="?",
+        default=None,
+        help=f"Gymnasium id (default {DEFAULT_ENV_ID} with {json.dumps(DEFAULT_ENV_KWARGS)})",
+    )
+    d.add_argument("--samples", type=int, default=3000, help="random-policy training steps")
+    d.add_argument("--eval-samples", type=int, default=3000, help="held-out steps")
+    d.add_argument("--out", default=None, help="output folder (default runs/discover/NAME)")
+    d.add_argument("--steps", type=int, default=None, help="gradient steps at most")
+    d.add_argument("--max-k", type=int, default=None, help="largest multi-step horizon K")
+    d.add_argument("--n-codes", type=int, default=None, help="codebook size")
+    d.add_argument("--encoder", default=None, help="auto, mlp, cnn or tiles")
+    d.add_argument("--objective", default=None, help="training objective (default acstate)")
+    _add_env_arguments(d)
+    d.set_defaults(run=discover)
+
+    e = commands.add_parser("evaluate", help=evaluate.__doc__, description=evaluate.__doc__)
+    e.add_argument("encoder", help="folder written by `acstate discover` (its encoder/)")
+    e.add_argument("env_id", nargs="?", default=None, help="default: the id it was trained on")
+    e.add_argument("--samples", type=int, default=3000)
+    _add_env_arguments(e)
+    e.set_defaults(run=evaluate)
+
+    m = commands.add_parser("demo", help=demo.__doc__)
+    m.add_argument("--steps", type=int, default=20)
+    m.add_argument("--seed", type=int, default=0)
+    m.add_argument("--out", default="runs/demo")
+    m.set_defaults(run=demo)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
-    args.run(args)
+    try:
+        args.run(args)
+    except (ValueError, TypeError) as error:
+        raise SystemExit(f"acstate {args.command}: {error}") from None
 
 
 if __name__ == "__main__":

@@ -1,0 +1,284 @@
+"""Trajectories: one long stream of observations and actions, and its training pairs.
+
+AC-State learns from a single trajectory without resets ("you only live once"). A
+:class:`Trajectory` keeps the observations compactly (their own dtype, usually
+``uint8``), the actions, which actions were drawn uniformly at random (only those are
+targets of the multi-step inverse loss) and, when the environment reports it, the
+ground truth from ``info`` (used by metrics, never by the learner).
+
+Example:
+    >>> import gymnasium as gym, exo_envs
+    >>> env = gym.make("ExoEnvs/NineMaze-v0", obs_type="grid")
+    >>> traj = collect_random(env, 50, seed=0, progress=False)
+    >>> len(traj), traj.observations.shape, traj.endo_states.shape
+    (50, (51, 6, 54), (51,))
+    >>> t, k = sample_pairs(traj, 8, max_k=5, rng=np.random.default_rng(0))
+    >>> bool(((t + k) <= len(traj)).all() and (k >= 1).all() and (k <= 5).all())
+    True
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from tqdm.auto import tqdm
+
+FORMAT_VERSION = 1
+
+
+@dataclass
+class Trajectory:
+    """One trajectory of ``T`` transitions: ``observations[t] --actions[t]--> observations[t+1]``.
+
+    Attributes:
+        observations: ``[T+1, *obs_shape]`` in the observation space's dtype.
+        actions: ``int64[T]``.
+        n_actions: size of the discrete action space.
+        random_mask: ``bool[T]``, True where ``actions[t]`` was drawn uniformly at random;
+            only those steps are multi-step inverse targets.
+        horizon: ``int64[T]``, the largest ``k`` allowed from step ``t``: steps to the end of
+            its segment (an env reset or a plan's end closes a segment). Pairs never cross.
+        endo_states: ``int64[T+1]`` ground-truth endogenous states, or None.
+        exo_states: ``[T+1, ...]`` ground-truth exogenous states, or None.
+    """
+
+    observations: np.ndarray
+    actions: np.ndarray
+    n_actions: int
+    random_mask: np.ndarray
+    horizon: np.ndarray
+    endo_states: np.ndarray | None = None
+    exo_states: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.actions = np.asarray(self.actions, dtype=np.int64)
+        self.random_mask = np.asarray(self.random_mask, dtype=bool)
+        self.horizon = np.asarray(self.horizon, dtype=np.int64)
+        steps = len(self.actions)
+        if len(self.observations) != steps + 1:
+            raise ValueError(
+                f"a trajectory of {steps} actions needs {steps + 1} observations "
+                f"(one before each action and one after the last), got {len(self.observations)}"
+            )
+        for name in ("random_mask", "horizon"):
+            if getattr(self, name).shape != (steps,):
+                raise ValueError(
+                    f"{name} must have shape ({steps},), got {getattr(self, name).shape}"
+                )
+        if steps and (self.actions.min() < 0 or self.actions.max() >= self.n_actions):
+            raise ValueError(
+                f"actions must lie in [0, {self.n_actions}), got range "
+                f"[{self.actions.min()}, {self.actions.max()}]"
+            )
+        for name in ("endo_states", "exo_states"):
+            value = getattr(self, name)
+            if value is not None and len(value) != steps + 1:
+                raise ValueError(f"{name} must have {steps + 1} rows, got {len(value)}")
+        if self.endo_states is not None:
+            self.endo_states = np.asarray(self.endo_states, dtype=np.int64)
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    @property
+    def obs_shape(self) -> tuple[int, ...]:
+        return tuple(self.observations.shape[1:])
+
+    # ------------------------------------------------------------ building
+    @classmethod
+    def from_arrays(
+        cls,
+        observations: np.ndarray,
+        actions: np.ndarray,
+        n_actions: int | None = None,
+        random_mask: np.ndarray | None = None,
+        episode_starts: np.ndarray | None = None,
+        endo_states: np.ndarray | None = None,
+        exo_states: np.ndarray | None = None,
+    ) -> Trajectory:
+        """Build a trajectory from your own arrays.
+
+        Args:
+            observations: ``[T+1, ...]``.
+            actions: ``[T]`` integer actions.
+            n_actions: action-space size; defaults to ``actions.max() + 1``.
+            random_mask: which actions were uniformly random; defaults to all.
+            episode_starts: ``bool[T+1]``, True where an observation starts a new episode
+                (after a reset); pairs never cross such a boundary. Defaults to none.
+            endo_states, exo_states: optional ground truth for evaluation.
+        """
+        actions = np.asarray(actions)
+        if actions.ndim != 1 or actions.dtype.kind not in "iu":
+            raise TypeError(
+                "actions must be a 1-D integer array: AC-State needs a discrete action space"
+            )
+        steps = len(actions)
+        mask = np.ones(steps, dtype=bool) if random_mask is None else random_mask
+        starts = np.zeros(steps + 1, dtype=bool) if episode_starts is None else episode_starts
+        return cls(
+            observations=np.asarray(observations),
+            actions=actions,
+            n_actions=int(actions.max()) + 1 if n_actions is None else int(n_actions),
+            random_mask=mask,
+            horizon=segment_horizon(np.asarray(starts, dtype=bool)),
+            endo_states=endo_states,
+            exo_states=exo_states,
+        )
+
+    def slice(self, start: int, stop: int) -> Trajectory:
+        """Transitions ``start .. stop-1`` (observations ``start .. stop``), horizons clipped."""
+        stop = min(stop, len(self))
+        index = np.arange(start, stop)
+        return Trajectory(
+            observations=self.observations[start : stop + 1],
+            actions=self.actions[start:stop],
+            n_actions=self.n_actions,
+            random_mask=self.random_mask[start:stop],
+            horizon=np.minimum(self.horizon[start:stop], stop - index),
+            endo_states=None if self.endo_states is None else self.endo_states[start : stop + 1],
+            exo_states=None if self.exo_states is None else self.exo_states[start : stop + 1],
+        )
+
+    def split(self, val_fraction: float) -> tuple[Trajectory, Trajectory]:
+        """Split into an earlier training block and a later validation block.
+
+        Random rows would leak: neighbouring steps share exogenous state, so a model
+        that memorises the trajectory would look good on them. A separate time block
+        does not.
+        """
+        if not 0.0 < val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in (0, 1), got {val_fraction}")
+        cut = round(len(self) * (1.0 - val_fraction))
+        return self.slice(0, cut), self.slice(cut, len(self))
+
+    # ------------------------------------------------------------ files
+    def save(self, path: str | Path) -> None:
+        """Write a compressed ``.npz`` (no pickled objects)."""
+        arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "n_actions"}
+        arrays = {name: value for name, value in arrays.items() if value is not None}
+        meta = json.dumps({"format_version": FORMAT_VERSION, "n_actions": self.n_actions})
+        np.savez_compressed(path, meta=np.array(meta), **arrays)
+
+    @classmethod
+    def load(cls, path: str | Path) -> Trajectory:
+        """Read a file written by :meth:`save`; never executes pickled code."""
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                arrays = {name: data[name] for name in data.files if name != "meta"}
+        except (OSError, ValueError, KeyError, json.JSONDecodeError) as error:
+            raise ValueError(
+                f"{path} is not a trajectory file written by Trajectory.save: {error}"
+            ) from error
+        if meta.get("format_version") != FORMAT_VERSION:
+            raise ValueError(
+                f"{path} has trajectory format {meta.get('format_version')}, this version "
+                f"reads format {FORMAT_VERSION}"
+            )
+        return cls(n_actions=meta["n_actions"], **arrays)
+
+
+def segment_horizon(episode_starts: np.ndarray) -> np.ndarray:
+    """``int64[T]``: steps from each ``t`` to the end of its segment.
+
+    ``episode_starts[t]`` (length ``T+1``) marks observations that begin a new segment.
+    """
+    steps = len(episode_starts) - 1
+    # segment ends: the observation before each start, and the last observation
+    ends = np.flatnonzero(episode_starts[1:])  # transition t ends a segment if obs t+1 starts one
+    boundary = np.full(steps, steps, dtype=np.int64)
+    if ends.size:
+        # observation index at which the segment of t ends: t+1 ... but obs t+1 belongs to the
+        # next segment, so pairs from t may reach at most obs `end` (exclusive of the new one)
+        next_end = np.searchsorted(ends, np.arange(steps), side="left")
+        valid = next_end < len(ends)
+        boundary[valid] = ends[next_end[valid]]
+    return boundary - np.arange(steps)
+
+
+def sample_pairs(
+    trajectory: Trajectory, batch_size: int, max_k: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Draw ``(t, k)`` with ``t`` uniform over random-action steps and ``k ~ U(1, K_t)``.
+
+    ``K_t = min(max_k, trajectory.horizon[t])``, so ``t + k`` never passes the end of the
+    trajectory or of ``t``'s segment. Steps whose horizon is 0 (a reset right after
+    them) cannot be used and are skipped.
+    """
+    eligible = eligible_steps(trajectory)
+    t = eligible[rng.integers(len(eligible), size=batch_size)]
+    k_max = np.minimum(max_k, trajectory.horizon[t])
+    k = 1 + np.floor(rng.random(batch_size) * k_max).astype(np.int64)
+    return t, k
+
+
+def eligible_steps(trajectory: Trajectory) -> np.ndarray:
+    """Indices of random-action steps with at least one observation after them."""
+    eligible = np.flatnonzero(trajectory.random_mask & (trajectory.horizon >= 1))
+    if eligible.size == 0:
+        raise ValueError(
+            "the trajectory has no uniformly random action with a next observation; AC-State "
+            "trains only on random actions (random_mask) - collect with a random policy"
+        )
+    return eligible
+
+
+def collect_random(
+    env: gym.Env,
+    n_steps: int,
+    seed: int | None = None,
+    progress: bool = True,
+    policy: Callable[[np.ndarray, np.random.Generator], int] | None = None,
+) -> Trajectory:
+    """Run one long trajectory of ``n_steps`` uniformly random actions.
+
+    Episodes that end (termination or truncation) are reset and marked, so training pairs
+    never cross the reset. ``info["endo_state"]`` and ``info["exo_state"]`` are kept when
+    the env provides them. A custom ``policy(obs, rng) -> action`` may replace the uniform
+    one; its actions are then not marked random.
+    """
+    if not isinstance(env.action_space, gym.spaces.Discrete):
+        raise TypeError(
+            f"AC-State needs a Discrete action space to predict actions, got {env.action_space}"
+        )
+    if n_steps < 1:
+        raise ValueError(f"n_steps must be >= 1, got {n_steps}")
+    n_actions = int(env.action_space.n)
+    rng = np.random.default_rng(seed)
+    obs, info = env.reset(seed=seed)
+    observations = np.empty((n_steps + 1, *np.shape(obs)), dtype=np.asarray(obs).dtype)
+    actions = np.empty(n_steps, dtype=np.int64)
+    starts = np.zeros(n_steps + 1, dtype=bool)
+    endo, exo = [info.get("endo_state")], [info.get("exo_state")]
+    observations[0] = obs
+    for t in tqdm(range(n_steps), desc="collecting", disable=not progress, leave=False):
+        action = int(rng.integers(n_actions)) if policy is None else int(policy(obs, rng))
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            obs, info = env.reset()
+            starts[t + 1] = True
+        actions[t] = action
+        observations[t + 1] = obs
+        endo.append(info.get("endo_state"))
+        exo.append(info.get("exo_state"))
+    return Trajectory(
+        observations=observations,
+        actions=actions,
+        n_actions=n_actions,
+        random_mask=np.full(n_steps, policy is None),
+        horizon=segment_horizon(starts),
+        endo_states=_stack_or_none(endo, np.int64),
+        exo_states=_stack_or_none(exo, None),
+    )
+
+
+def _stack_or_none(values: list[Any], dtype: Any) -> np.ndarray | None:
+    if any(value is None for value in values):
+        return None
+    return np.asarray(np.stack([np.asarray(v) for v in values]), dtype=dtype)

@@ -1,0 +1,248 @@
+"""Observation encoders: MLP, CNN and a tile-token mixer for side-by-side observations.
+
+Every encoder maps a batch of raw observations (any numeric dtype; scaled to [0, 1]
+with the observation space's bounds) to ``float32[B, out_dim]`` features that the
+bottleneck then turns into a discrete code. :func:`default_encoder_kind` picks one from
+the observation shape:
+
+* 1-D vectors (or anything else that is not 2-D/3-D) -> ``"mlp"``;
+* 2-D grids or 3-D images made of several square tiles side by side (width a multiple
+  of the height) -> ``"tiles"``: one token per tile, the prior that lets AC-State pick
+  out the controlled maze among exogenous ones cheaply;
+* other images -> ``"cnn"``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+ENCODER_KINDS = ("mlp", "cnn", "tiles")
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    """Architecture of the encoder.
+
+    Attributes:
+        kind: ``"auto"`` (from the observation shape) or one of ``ENCODER_KINDS``.
+        hidden: width of hidden layers.
+        out_dim: feature size handed to the bottleneck.
+        tile_width: width of one tile for ``"tiles"``; None means the observation height.
+        token_pool: tiles of images are average-pooled to at most this many pixels a side.
+        token_dim: width of each tile token in ``"tiles"`` (kept small: there are
+            ``batch * n_tiles`` tokens).
+        mixer_depth: number of gated mixer blocks in ``"tiles"``.
+        token_mixing: whether the mixer blocks also mix across tiles (gated, starting
+            nearly shut) or only within each tile.
+        cnn_input: images larger than this are average-pooled to it before the CNN.
+    """
+
+    kind: str = "auto"
+    hidden: int = 256
+    out_dim: int = 64
+    tile_width: int | None = None
+    token_pool: int = 16
+    token_dim: int = 64
+    mixer_depth: int = 2
+    token_mixing: bool = False
+    cnn_input: int = 64
+
+
+def default_encoder_kind(obs_shape: tuple[int, ...]) -> str:
+    """The encoder kind that suits observations of ``obs_shape`` (see module docstring)."""
+    if len(obs_shape) in (2, 3):
+        height, width = obs_shape[0], obs_shape[1]
+        if height > 0 and width % height == 0 and width // height > 1:
+            return "tiles"
+        if len(obs_shape) == 3:
+            return "cnn"
+    return "mlp"
+
+
+def build_encoder(
+    obs_shape: tuple[int, ...], low: float, high: float, config: EncoderConfig
+) -> nn.Module:
+    """Make the encoder that ``config`` names for observations of ``obs_shape``."""
+    kind = default_encoder_kind(obs_shape) if config.kind == "auto" else config.kind
+    if kind not in ENCODER_KINDS:
+        raise ValueError(f"unknown encoder kind {kind!r}; use 'auto' or one of {ENCODER_KINDS}")
+    if kind == "cnn" and len(obs_shape) != 3:
+        raise ValueError(f"the cnn encoder needs (H, W, C) images, got shape {obs_shape}")
+    if kind == "tiles" and len(obs_shape) not in (2, 3):
+        raise ValueError(f"the tiles encoder needs (H, W) or (H, W, C) input, got {obs_shape}")
+    builder = {"mlp": MLPEncoder, "cnn": CNNEncoder, "tiles": TileTokenEncoder}[kind]
+    return builder(obs_shape, low, high, config)
+
+
+class _Scaled(nn.Module):
+    """Base: converts raw observations to float in [0, 1] using the space bounds."""
+
+    def __init__(self, obs_shape: tuple[int, ...], low: float, high: float) -> None:
+        super().__init__()
+        self.obs_shape = tuple(obs_shape)
+        scale = 1.0 / (high - low) if high > low else 1.0
+        self.register_buffer("low", torch.tensor(float(low)), persistent=False)
+        self.register_buffer("scale", torch.tensor(float(scale)), persistent=False)
+
+    def scaled(self, obs: torch.Tensor) -> torch.Tensor:
+        return (obs.float() - self.low) * self.scale
+
+
+class MLPEncoder(_Scaled):
+    """Flatten, then a two-layer MLP."""
+
+    def __init__(self, obs_shape: tuple[int, ...], low: float, high: float, config: EncoderConfig):
+        super().__init__(obs_shape, low, high)
+        size = int(torch.tensor(obs_shape).prod())
+        self.net = nn.Sequential(
+            nn.Linear(size, config.hidden),
+            nn.ReLU(),
+            nn.Linear(config.hidden, config.hidden),
+            nn.ReLU(),
+            nn.Linear(config.hidden, config.out_dim),
+        )
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(self.scaled(obs).flatten(1))
+
+
+class CNNEncoder(_Scaled):
+    """A small strided CNN for (H, W, C) images, pooled to ``cnn_input`` pixels first."""
+
+    def __init__(self, obs_shape: tuple[int, ...], low: float, high: float, config: EncoderConfig):
+        super().__init__(obs_shape, low, high)
+        height, width, channels = obs_shape
+        self.pool = max(1, max(height, width) // config.cnn_input)
+        self.conv = nn.Sequential(
+            nn.Conv2d(channels, 32, 4, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(32, 64, 4, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(64, 64, 4, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(64, 64, 3, stride=2, padding=1),
+            nn.ReLU(),
+        )
+        with torch.no_grad():
+            size = self.conv(torch.zeros(1, channels, height // self.pool, width // self.pool))
+        self.head = nn.Sequential(
+            nn.Linear(size.numel(), config.hidden),
+            nn.ReLU(),
+            nn.Linear(config.hidden, config.out_dim),
+        )
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = self.scaled(obs).permute(0, 3, 1, 2)
+        if self.pool > 1:
+            x = F.avg_pool2d(x, self.pool)
+        return self.head(self.conv(x).flatten(1))
+
+
+class GatedResidual(nn.Module):
+    """``x + sigmoid(g(x)) * f(x)``: a residual update the network can switch off per unit."""
+
+    def __init__(self, body: nn.Module, dim: int, gate_bias: float = 0.0) -> None:
+        super().__init__()
+        self.body = body
+        self.gate = nn.Linear(dim, dim)
+        nn.init.constant_(self.gate.bias, gate_bias)
+        self.norm = nn.LayerNorm(dim)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = self.norm(x)
+        return x + torch.sigmoid(self.gate(h)) * self.body(h)
+
+
+class _TokenMixing(nn.Module):
+    def __init__(self, n_tokens: int, hidden: int) -> None:
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Linear(n_tokens, hidden), nn.GELU(), nn.Linear(hidden, n_tokens)
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x.transpose(1, 2)).transpose(1, 2)
+
+
+class TileTokenEncoder(_Scaled):
+    """MLP-Mixer over tiles with gated residual updates and gated token selection.
+
+    The observation is cut along its width into ``n_tiles`` tiles; each tile becomes one
+    token (images are average-pooled to ``token_pool`` pixels a side first), plus a
+    learned position embedding, and passes through gated residual blocks (mixing across
+    tiles too when ``token_mixing``, through a gate that starts nearly shut).
+
+    The encoder returns one feature vector *per token*. Each token gets its own code and
+    its own inverse prediction, and a learned selection gate over token positions
+    weighs them as a mixture: the gate moves to the tile whose codes predict the
+    actions, and the code of an observation is the code of the selected token. A single
+    token cannot act as a time stamp the way a mixture of all tiles can, so this prior
+    keeps the exogenous tiles out of the code instead of merely down-weighting them.
+    """
+
+    def __init__(self, obs_shape: tuple[int, ...], low: float, high: float, config: EncoderConfig):
+        super().__init__(obs_shape, low, high)
+        height, width = obs_shape[0], obs_shape[1]
+        self.tile_width = config.tile_width or height
+        if width % self.tile_width:
+            raise ValueError(
+                f"observation width {width} is not a multiple of tile_width {self.tile_width}"
+            )
+        self.n_tiles = width // self.tile_width
+        self.pool = 1
+        if len(obs_shape) == 3:
+            self.pool = max(1, max(height, self.tile_width) // config.token_pool)
+        token_size = (height // self.pool) * (self.tile_width // self.pool)
+        token_size *= obs_shape[2] if len(obs_shape) == 3 else 1
+        dim = config.token_dim
+        self.embed = nn.Sequential(
+            nn.Linear(token_size, config.hidden), nn.GELU(), nn.Linear(config.hidden, dim)
+        )
+        self.position = nn.Parameter(torch.zeros(self.n_tiles, dim))
+        blocks: list[nn.Module] = []
+        for _ in range(config.mixer_depth):
+            if config.token_mixing:
+                # starts nearly shut: tokens keep to their own tile unless mixing pays
+                mixing = _TokenMixing(self.n_tiles, 4 * self.n_tiles)
+                blocks.append(GatedResidual(mixing, dim, gate_bias=-4.0))
+            channel = nn.Sequential(nn.Linear(dim, dim), nn.GELU(), nn.Linear(dim, dim))
+            blocks.append(GatedResidual(channel, dim))
+        self.blocks = nn.Sequential(*blocks)
+        self.head = nn.Sequential(nn.LayerNorm(dim), nn.Linear(dim, config.out_dim))
+        self.gate_logits = nn.Parameter(torch.zeros(self.n_tiles))
+
+    def tokens(self, obs: torch.Tensor) -> torch.Tensor:
+        """``[B, n_tiles, token_size]``: each tile flattened (images pooled first)."""
+        x = self.scaled(obs)
+        batch, height = x.shape[0], x.shape[1]
+        if x.dim() == 3:  # grid (B, H, W)
+            x = x.reshape(batch, height, self.n_tiles, self.tile_width).permute(0, 2, 1, 3)
+            return x.reshape(batch, self.n_tiles, -1)
+        channels = x.shape[3]
+        x = x.reshape(batch, height, self.n_tiles, self.tile_width, channels)
+        x = x.permute(0, 2, 4, 1, 3).reshape(
+            batch * self.n_tiles, channels, height, self.tile_width
+        )
+        if self.pool > 1:
+            x = F.avg_pool2d(x, self.pool)
+        return x.reshape(batch, self.n_tiles, -1)
+
+    GATE_SCALE = 10.0
+    """The gate's logits are scaled up so that, under Adam, the gate moves as fast as the
+    experts learn (its gradients are tiny early on, when all tokens predict alike)."""
+
+    def token_weights(self) -> torch.Tensor:
+        """``[n_tiles]`` softmax weights of the selection gate."""
+        return torch.softmax(self.GATE_SCALE * self.gate_logits, dim=0)
+
+    def selected_token(self) -> int:
+        """Index of the tile whose code is the observation's code."""
+        return int(self.gate_logits.argmax())
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """``[B, n_tiles, out_dim]`` per-token features."""
+        return self.head(self.blocks(self.embed(self.tokens(obs)) + self.position))

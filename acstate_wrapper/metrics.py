@@ -1,0 +1,186 @@
+"""Scoring discrete codes against the ground-truth endogenous state.
+
+Definitions follow the project spec (section 5) exactly. Everything here reads arrays of
+codes, ground states and actions; nothing reads a model.
+
+Example:
+    >>> ground = np.array([0, 1, 2, 0, 1, 2, 0])
+    >>> codes = np.array([5, 7, 9, 5, 7, 9, 5])    # a perfect, relabelled encoder
+    >>> actions = np.array([1, 1, 1, 1, 1, 1])
+    >>> mapping = code_to_ground(codes, ground)
+    >>> float(ground_state_accuracy(mapping, codes, ground))
+    1.0
+    >>> float(dynamics_difference_error(codes, ground, actions))
+    0.0
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+
+def cooccurrence(
+    ground: np.ndarray, codes: np.ndarray, n_ground: int | None = None, n_codes: int | None = None
+) -> np.ndarray:
+    """``int64[n_ground, n_codes]`` counts of (ground state, code) over the steps."""
+    n_ground = int(ground.max()) + 1 if n_ground is None else n_ground
+    n_codes = int(codes.max()) + 1 if n_codes is None else n_codes
+    flat = np.bincount(ground * n_codes + codes, minlength=n_ground * n_codes)
+    return flat.reshape(n_ground, n_codes)
+
+
+def code_to_ground(codes: np.ndarray, ground: np.ndarray, n_codes: int | None = None) -> np.ndarray:
+    """Each code's most frequent ground state (-1 for codes never seen)."""
+    n_codes = max(int(codes.max()) + 1, n_codes or 0)
+    counts = cooccurrence(ground, codes, n_codes=n_codes)
+    mapping = counts.argmax(axis=0)
+    mapping[counts.sum(axis=0) == 0] = -1
+    return mapping
+
+
+def ground_state_accuracy(mapping: np.ndarray, codes: np.ndarray, ground: np.ndarray) -> float:
+    """Fraction of steps whose code maps (via ``mapping``) to their true ground state."""
+    known = codes < len(mapping)
+    predicted = np.full(len(codes), -1)
+    predicted[known] = mapping[codes[known]]
+    return float(np.mean(predicted == ground))
+
+
+def reverse_purity(codes: np.ndarray, ground: np.ndarray) -> float:
+    """Fraction of steps whose code is their ground state's most frequent code.
+
+    1 means every ground state has a single code; low values show over-splitting.
+    """
+    counts = cooccurrence(ground, codes)
+    return float(counts.max(axis=1).sum() / counts.sum())
+
+
+def state_parsimony(codes: np.ndarray, ground: np.ndarray) -> float:
+    """(# ground states visited) / (# distinct codes used)."""
+    return len(np.unique(ground)) / len(np.unique(codes))
+
+
+def _normalise(counts: np.ndarray) -> np.ndarray:
+    totals = counts.sum(axis=-1, keepdims=True)
+    return np.divide(counts, totals, out=np.zeros(counts.shape), where=totals > 0)
+
+
+def dynamics_difference_error(
+    codes: np.ndarray,
+    ground: np.ndarray,
+    actions: np.ndarray,
+    true_next: np.ndarray | None = None,
+    valid: np.ndarray | None = None,
+) -> float:
+    """Dynamics difference error in percent (spec section 5).
+
+    For every visited ground (state, action) pair, the learned prediction
+    ``P^(g'|g,a) = sum_c P(c|g) sum_c' P(c'|c,a) P(g'|c')`` (all from counts over these
+    steps) against the true ``P(g'|g,a)``: exact from ``true_next[g, a]`` when given,
+    else counted. The total variation ``0.5 * sum_g' |P^ - P|`` is averaged uniformly
+    over the visited pairs and reported times 100.
+
+    Args:
+        codes, ground: ``[T+1]`` codes and ground states of each observation.
+        actions: ``[T]`` actions between them.
+        true_next: optional ``int[n_ground, n_actions]`` deterministic ground dynamics.
+        valid: optional ``bool[T]`` marking transitions to count (e.g. not across resets).
+    """
+    codes, ground, actions = (np.asarray(a, dtype=np.int64) for a in (codes, ground, actions))
+    mask = np.ones(len(actions), dtype=bool) if valid is None else np.asarray(valid, bool)
+    n_ground = int(ground.max()) + 1
+    if true_next is not None:
+        n_ground = max(n_ground, len(true_next))
+    n_codes, n_actions = int(codes.max()) + 1, int(actions.max()) + 1
+    if true_next is not None:
+        n_actions = max(n_actions, true_next.shape[1])
+    g, a, g2 = ground[:-1][mask], actions[mask], ground[1:][mask]
+    c, c2 = codes[:-1][mask], codes[1:][mask]
+
+    p_code_given_ground = _normalise(cooccurrence(g, c, n_ground, n_codes).astype(float))
+    p_ground_given_code = _normalise(cooccurrence(ground, codes, n_ground, n_codes).T.astype(float))
+    code_counts = np.zeros((n_codes, n_actions, n_codes))
+    np.add.at(code_counts, (c, a, c2), 1.0)
+    p_next_code = _normalise(code_counts)
+    predicted = np.einsum("gc,cad,dh->gah", p_code_given_ground, p_next_code, p_ground_given_code)
+
+    visited = np.zeros((n_ground, n_actions), dtype=bool)
+    visited[g, a] = True
+    if true_next is None:
+        true_counts = np.zeros((n_ground, n_actions, n_ground))
+        np.add.at(true_counts, (g, a, g2), 1.0)
+        truth = _normalise(true_counts)
+    else:
+        truth = np.zeros((n_ground, n_actions, n_ground))
+        gs, acts = np.nonzero(visited)
+        truth[gs, acts, true_next[gs, acts]] = 1.0
+    tv = 0.5 * np.abs(predicted - truth).sum(axis=-1)
+    return float(100.0 * tv[visited].mean())
+
+
+def tabular_inverse_loss(table: np.ndarray, labels: np.ndarray, k: int) -> float:
+    """Bayes-optimal ``k``-step inverse loss (nats) of a tabular encoder under random actions.
+
+    ``table[s, a]`` is a deterministic transition table, ``labels[s]`` the code an encoder
+    gives state ``s``. States start uniformly, actions are uniform; the loss is
+    ``H(a_t | code(s_t), code(s_{t+k}))``, the cross-entropy an ideal inverse model on
+    these codes reaches. Two encoders with equal loss are indistinguishable to that
+    objective (the paper's one-step counterexample).
+    """
+    n_states, n_actions = table.shape
+    n_codes = int(labels.max()) + 1
+    # reach[s, a, s']: probability of being in s' after first action a then k-1 random steps
+    step = np.zeros((n_states, n_states))
+    np.add.at(step, (np.repeat(np.arange(n_states), n_actions), table.ravel()), 1.0 / n_actions)
+    later = np.linalg.matrix_power(step, k - 1)
+    reach = np.zeros((n_states, n_actions, n_states))
+    for a in range(n_actions):
+        reach[:, a, :] = later[table[:, a]]
+    joint = np.zeros((n_codes, n_actions, n_codes))  # P(code, a, code')
+    for s in range(n_states):
+        np.add.at(joint[labels[s]], (slice(None), labels), reach[s] / (n_states * n_actions))
+    pair = joint.sum(axis=1, keepdims=True)
+    mask = joint > 0
+    return float(-(joint[mask] * np.log((joint / np.where(pair > 0, pair, 1))[mask])).sum())
+
+
+@dataclass
+class DiscoveryMetrics:
+    """The figures AC-State is judged by (accuracy and purity as fractions, DDE in %)."""
+
+    accuracy: float
+    reverse_purity: float
+    parsimony: float
+    dynamics_error: float
+    states_explored: int
+    codes_used: int
+    steps: int
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+def evaluate_codes(
+    train_codes: np.ndarray,
+    train_ground: np.ndarray,
+    test_codes: np.ndarray,
+    test_ground: np.ndarray,
+    test_actions: np.ndarray,
+    true_next: np.ndarray | None = None,
+    valid: np.ndarray | None = None,
+) -> DiscoveryMetrics:
+    """All metrics on a held-out trajectory, codes mapped to states on the training one."""
+    mapping = code_to_ground(train_codes, train_ground)
+    return DiscoveryMetrics(
+        accuracy=ground_state_accuracy(mapping, test_codes, test_ground),
+        reverse_purity=reverse_purity(test_codes, test_ground),
+        parsimony=state_parsimony(test_codes, test_ground),
+        dynamics_error=dynamics_difference_error(
+            test_codes, test_ground, test_actions, true_next, valid
+        ),
+        states_explored=len(np.unique(test_ground)),
+        codes_used=len(np.unique(test_codes)),
+        steps=len(test_actions),
+    )

@@ -1,0 +1,146 @@
+"""The AC-State model: encoder -> Gaussian bottleneck -> quantiser, and the inverse head.
+
+``f(x)`` is the discrete code; the multi-step inverse head predicts the first action
+``a_t`` from ``(f(x_t), f(x_{t+k}), k)``. Only torch is imported here: the model knows
+nothing of environments or Stable-Baselines3.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+
+from acstate_wrapper.bottleneck import (
+    BottleneckConfig,
+    GaussianBottleneck,
+    Quantized,
+    build_quantizer,
+)
+from acstate_wrapper.encoders import EncoderConfig, TileTokenEncoder, build_encoder
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Everything needed to rebuild a model: observation format, actions, architecture."""
+
+    obs_shape: tuple[int, ...]
+    obs_dtype: str
+    obs_low: float
+    obs_high: float
+    n_actions: int
+    max_k: int
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    bottleneck: BottleneckConfig = field(default_factory=BottleneckConfig)
+    head_hidden: int = 256
+    k_embedding: int = 32
+
+
+@dataclass
+class Encoded:
+    """One encoding pass: quantised vectors, codes and the per-row bottleneck losses."""
+
+    quantized: Quantized
+    kl: torch.Tensor
+    log_var: torch.Tensor
+
+    def rows(self, index: slice) -> Encoded:
+        """The same pass restricted to some rows of the batch."""
+        q = self.quantized
+        return Encoded(
+            Quantized(q.vectors[index], q.codes[index], q.commitment[index]),
+            self.kl[index],
+            self.log_var[index],
+        )
+
+
+class ACStateModel(nn.Module):
+    """Encoder, bottleneck and multi-step inverse head.
+
+    Example:
+        >>> config = ModelConfig(obs_shape=(4,), obs_dtype="float32", obs_low=0.0,
+        ...                      obs_high=1.0, n_actions=3, max_k=5)
+        >>> model = ACStateModel(config).eval()
+        >>> model.encode(np.zeros((2, 4), dtype=np.float32)).shape
+        (2,)
+    """
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.encoder = build_encoder(
+            config.obs_shape, config.obs_low, config.obs_high, config.encoder
+        )
+        self.gaussian = GaussianBottleneck(config.encoder.out_dim, config.bottleneck.latent_dim)
+        self.quantizer = build_quantizer(config.bottleneck)
+        self.k_embed = nn.Embedding(config.max_k + 1, config.k_embedding)
+        latent = config.bottleneck.latent_dim
+        self.inverse_head = nn.Sequential(
+            nn.Linear(2 * latent + config.k_embedding, config.head_hidden),
+            nn.ReLU(),
+            nn.Linear(config.head_hidden, config.head_hidden),
+            nn.ReLU(),
+            nn.Linear(config.head_hidden, config.n_actions),
+        )
+
+    @property
+    def n_codes(self) -> int:
+        return self.config.bottleneck.num_codes
+
+    @property
+    def tokenised(self) -> bool:
+        """Whether the encoder yields one feature vector per tile (see TileTokenEncoder)."""
+        return isinstance(self.encoder, TileTokenEncoder)
+
+    def _encoder_features(self, obs: torch.Tensor) -> torch.Tensor:
+        h = self.encoder(obs)
+        if self.tokenised and bool(self.quantizer.initialised):
+            # once quantising, only the selected tile's token carries the code
+            h = h[:, self.encoder.selected_token()]
+        return h
+
+    def features(self, obs: torch.Tensor) -> torch.Tensor:
+        """The Gaussian means before quantisation (what the codebook clusters)."""
+        h = self.encoder(obs)
+        if self.tokenised:
+            h = h[:, self.encoder.selected_token()]
+        return self.gaussian(h)[0]
+
+    def forward_encode(self, obs: torch.Tensor) -> Encoded:
+        """Codes and bottleneck terms; ``[B, n_tiles, ...]`` for tokens before quantising."""
+        mu, log_var, kl = self.gaussian(self._encoder_features(obs))
+        quantized = self.quantizer(mu)
+        quantized.vectors = self.gaussian.noisy(quantized.vectors, log_var)
+        return Encoded(quantized, kl, log_var)
+
+    def inverse_logits(
+        self, now: torch.Tensor, later: torch.Tensor, k: torch.Tensor
+    ) -> torch.Tensor:
+        """Action logits from the quantised vectors of ``x_t`` and ``x_{t+k}``.
+
+        Per-token vectors ``[B, n_tiles, D]`` give per-token logits ``[B, n_tiles, A]``.
+        """
+        k_vec = self.k_embed(k)
+        if now.dim() == 3:
+            k_vec = k_vec.unsqueeze(1).expand(-1, now.shape[1], -1)
+        return self.inverse_head(torch.cat([now, later, k_vec], dim=-1))
+
+    @torch.no_grad()
+    def encode(self, observations: np.ndarray, batch_size: int = 1024) -> np.ndarray:
+        """``int64[B]`` codes of a batch of raw observations (deterministic, no noise)."""
+        observations = np.asarray(observations)
+        if observations.shape[1:] != self.config.obs_shape:
+            raise ValueError(
+                f"observations must have shape (B, {', '.join(map(str, self.config.obs_shape))})"
+                f" as the encoder was trained on, got {observations.shape}"
+            )
+        was_training = self.training
+        self.eval()
+        codes = [
+            self.forward_encode(torch.from_numpy(observations[i : i + batch_size])).quantized.codes
+            for i in range(0, len(observations), batch_size)
+        ]
+        self.train(was_training)
+        return torch.cat(codes).numpy().astype(np.int64) if codes else np.zeros(0, np.int64)

@@ -1,0 +1,81 @@
+"""Figures for discovered codes: co-occurrence heat maps and code-to-cell maps.
+
+Plotting is kept apart from computing: these functions take the arrays that
+:mod:`acstate_wrapper.metrics` produces and write PNG files with matplotlib (Agg backend,
+so they work without a display).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+
+def plot_cooccurrence(counts: np.ndarray, path: str | Path, title: str = "") -> Path:
+    """Heat map of ``counts[ground, code]``; codes ordered by their most frequent state."""
+    used = np.flatnonzero(counts.sum(axis=0))
+    order = used[np.argsort(counts[:, used].argmax(axis=0), kind="stable")]
+    figure, axes = plt.subplots(figsize=(max(4.0, 0.12 * len(order) + 2), 4.5))
+    image = axes.imshow(np.log1p(counts[:, order]), aspect="auto", cmap="viridis")
+    axes.set_xlabel(f"learned code ({len(order)} used, ordered by modal state)")
+    axes.set_ylabel("ground-truth endogenous state")
+    axes.set_title(title or "co-occurrence (log1p counts)")
+    figure.colorbar(image, ax=axes, label="log(1 + count)")
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return Path(path)
+
+
+def plot_code_map(
+    cells: np.ndarray,
+    mapping_codes: np.ndarray,
+    grid_shape: tuple[int, int],
+    path: str | Path,
+    title: str = "",
+) -> Path:
+    """For a maze: each free cell coloured and labelled by the code most often seen there.
+
+    Args:
+        cells: ``int[num_states, 2]`` (row, col) of each ground state.
+        mapping_codes: ``int[num_states]`` modal code of each ground state (-1 unseen).
+        grid_shape: the maze's (rows, cols).
+    """
+    grid = np.full(grid_shape, np.nan)
+    for (row, col), code in zip(cells, mapping_codes, strict=True):
+        grid[row, col] = code if code >= 0 else np.nan
+    figure, axes = plt.subplots(figsize=(0.45 * grid_shape[1] + 1.5, 0.45 * grid_shape[0] + 1))
+    axes.imshow(grid, cmap="tab20", interpolation="nearest")
+    for (row, col), code in zip(cells, mapping_codes, strict=True):
+        if code >= 0:
+            axes.text(col, row, str(code), ha="center", va="center", fontsize=7)
+    axes.set_xticks([])
+    axes.set_yticks([])
+    axes.set_title(title or "modal code of each cell")
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return Path(path)
+
+
+def plot_visitation(
+    maps: dict[str, np.ndarray], path: str | Path, title: str = "state visitation"
+) -> Path:
+    """Side-by-side heat maps of visit counts over a maze (NaN for walls)."""
+    figure, axes = plt.subplots(1, len(maps), figsize=(3.2 * len(maps), 3.4), squeeze=False)
+    for axis, (name, grid) in zip(axes[0], maps.items(), strict=True):
+        image = axis.imshow(np.log1p(grid), cmap="magma")
+        axis.set_title(name)
+        axis.set_xticks([])
+        axis.set_yticks([])
+        figure.colorbar(image, ax=axis, fraction=0.046)
+    figure.suptitle(title)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return Path(path)

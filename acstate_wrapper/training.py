@@ -1,0 +1,306 @@
+"""Training an AC-State encoder on a trajectory.
+
+:func:`train` samples pairs ``(t, k)`` among random-action steps of the earlier time
+block, minimises the objective plus the bottleneck losses on both ends, validates on the
+later time block, keeps the best checkpoint by validation loss and stops early.
+
+It also watches for *memorisation*: with temporally correlated exogenous noise an
+encoder can turn its codes into time stamps, so that the training inverse loss falls far
+below what the endogenous state allows while the held-out loss rises. When the gap
+between held-out and training loss (both measured the same way, in evaluation mode)
+grows past ``memorisation_gap`` nats, a :class:`MemorisationWarning` names the symptom.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import warnings
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from acstate_wrapper.bottleneck import BottleneckConfig, codebook_stats
+from acstate_wrapper.data import Trajectory, eligible_steps, sample_pairs
+from acstate_wrapper.encoders import EncoderConfig
+from acstate_wrapper.model import ACStateModel, ModelConfig
+from acstate_wrapper.objectives import PairBatch, get_objective
+
+
+class MemorisationWarning(UserWarning):
+    """The encoder fits the training block far better than the held-out block."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """How to train (every field has a default that works on the built-in envs).
+
+    Attributes:
+        objective: a name from :data:`acstate_wrapper.objectives.OBJECTIVES`.
+        max_k: the largest horizon ``K`` of the multi-step inverse model; near the
+            diameter of the endogenous state space is a good choice.
+        steps: gradient steps at most.
+        batch_size: pairs per step.
+        lr: Adam learning rate.
+        kl_weight: weight of the Gaussian bottleneck's KL (reached after warm-up).
+        kl_warmup: fraction of ``steps`` over which the KL weight rises from 0, starting
+            when quantisation starts (a KL from the first step collapses the posterior
+            before the inverse model has found any signal).
+        commitment_weight: weight of the quantiser's commitment loss.
+        quantize_after: fraction of ``steps`` trained without quantisation (warm-up);
+            then the codebook starts from k-means on the learned features.
+        merge_tolerance: codes closer than this many noise standard deviations of the
+            Gaussian bottleneck are merged at every validation (they carry nothing the
+            inverse model can tell apart).
+        restart_until: fraction of ``steps`` during which dead codes are restarted on
+            random features (0: never; restarts late in training split states).
+        val_fraction: the last fraction of the trajectory, held out for validation.
+        eval_every: steps between validations.
+        patience: validations without improvement before stopping (counted once
+            quantisation is on).
+        memorisation_gap: held-out minus training loss (nats) that triggers a warning.
+        seed: seeds torch and the pair sampler.
+        num_threads: torch CPU threads; None uses every core up to 4.
+        encoder: encoder architecture.
+        bottleneck: bottleneck settings.
+    """
+
+    objective: str = "acstate"
+    max_k: int = 16
+    steps: int = 3000
+    batch_size: int = 256
+    lr: float = 1e-3
+    kl_weight: float = 1e-3
+    kl_warmup: float = 0.2
+    commitment_weight: float = 0.25
+    quantize_after: float = 0.4
+    merge_tolerance: float = 0.5
+    restart_until: float = 0.0
+    val_fraction: float = 0.2
+    eval_every: int = 100
+    patience: int = 8
+    memorisation_gap: float = 0.5
+    seed: int = 0
+    num_threads: int | None = None
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    bottleneck: BottleneckConfig = field(default_factory=BottleneckConfig)
+
+
+@dataclass
+class TrainResult:
+    """The trained model (best validation checkpoint) and what happened on the way."""
+
+    model: ACStateModel
+    history: list[dict[str, float]]
+    best_step: int
+    memorised: bool
+
+
+def observation_bounds(
+    trajectory: Trajectory, observation_space: gym.spaces.Space | None
+) -> tuple[float, float]:
+    """Scalar bounds used to scale observations to [0, 1]: the space's, else the data's."""
+    if isinstance(observation_space, gym.spaces.Box):
+        low, high = float(np.min(observation_space.low)), float(np.max(observation_space.high))
+        if np.isfinite(low) and np.isfinite(high) and high > low:
+            return low, high
+    return float(trajectory.observations.min()), float(trajectory.observations.max())
+
+
+def model_config_for(
+    trajectory: Trajectory, config: TrainConfig, observation_space: gym.spaces.Space | None = None
+) -> ModelConfig:
+    low, high = observation_bounds(trajectory, observation_space)
+    return ModelConfig(
+        obs_shape=trajectory.obs_shape,
+        obs_dtype=str(trajectory.observations.dtype),
+        obs_low=low,
+        obs_high=high,
+        n_actions=trajectory.n_actions,
+        max_k=config.max_k,
+        encoder=config.encoder,
+        bottleneck=config.bottleneck,
+    )
+
+
+def _batch(trajectory: Trajectory, t: np.ndarray, k: np.ndarray) -> PairBatch:
+    obs = trajectory.observations
+    return PairBatch(
+        now=torch.from_numpy(obs[t]),
+        later=torch.from_numpy(obs[t + k]),
+        actions=torch.from_numpy(trajectory.actions[t]),
+        k=torch.from_numpy(k),
+    )
+
+
+def _warm_up_done(model: ACStateModel, step: int, config: TrainConfig) -> bool:
+    """Quantise once ``quantize_after`` has passed and, for tile tokens, the selection
+    gate has settled on one tile (weight above 0.9), or at the latest at half-way."""
+    if step <= config.quantize_after * config.steps:
+        return False
+    if model.tokenised and step <= 0.5 * config.steps:
+        return float(model.encoder.token_weights().max()) > 0.9
+    return True
+
+
+@torch.no_grad()
+def _start_quantising(model: ACStateModel, trajectory: Trajectory, n_sample: int = 4096) -> None:
+    """Initialise the codebook from k-means on features of (up to) ``n_sample`` steps."""
+    index = np.linspace(0, len(trajectory.observations) - 1, min(n_sample, len(trajectory)))
+    obs = torch.from_numpy(trajectory.observations[index.astype(np.int64)])
+    model.eval()
+    features = model.features(obs)
+    model.quantizer.initialise(features)
+    model.train()
+
+
+class _Evaluator:
+    """Inverse loss on a fixed set of pairs, in evaluation mode (codes without noise)."""
+
+    def __init__(self, trajectory: Trajectory, max_k: int, n_pairs: int, seed: int) -> None:
+        rng = np.random.default_rng(seed)
+        self.batch = _batch(trajectory, *sample_pairs(trajectory, n_pairs, max_k, rng))
+
+    @torch.no_grad()
+    def noise_std(self, model: ACStateModel) -> float:
+        """Mean standard deviation of the Gaussian bottleneck's noise on these steps."""
+        model.eval()
+        log_var = model.forward_encode(self.batch.now).log_var
+        model.train()
+        return float((0.5 * log_var).exp().mean())
+
+    @torch.no_grad()
+    def loss(self, model: ACStateModel, objective) -> tuple[float, torch.Tensor]:
+        model.eval()
+        terms = objective(model, self.batch)
+        codes = model.forward_encode(self.batch.now).quantized.codes
+        model.train()
+        return float(terms["inverse"]), codes
+
+
+def train(
+    trajectory: Trajectory,
+    config: TrainConfig | None = None,
+    observation_space: gym.spaces.Space | None = None,
+    progress: bool = True,
+    model: ACStateModel | None = None,
+) -> TrainResult:
+    """Fit an AC-State encoder to ``trajectory``; see the module docstring.
+
+    Args:
+        trajectory: one long trajectory (see :mod:`acstate_wrapper.data`).
+        config: training settings; the defaults work on the built-in environments.
+        observation_space: the env's space, for the scaling bounds (optional).
+        progress: show a progress bar with train/validation loss and codes used.
+        model: continue from this model (warm start) instead of a fresh one.
+    """
+    config = config or TrainConfig()
+    objective = get_objective(config.objective)
+    if len(trajectory) < config.max_k + 1:
+        raise ValueError(
+            f"the trajectory has {len(trajectory)} steps, fewer than max_k + 1 = "
+            f"{config.max_k + 1}; collect more steps or lower max_k"
+        )
+    observations = trajectory.observations
+    if observations.dtype.kind == "f" and not np.isfinite(observations).all():
+        raise ValueError(
+            "the trajectory's observations contain NaN or inf; clean them before training "
+            "(an encoder trained on them would be garbage)"
+        )
+    train_part, val_part = trajectory.split(config.val_fraction)
+    eligible_steps(train_part)
+    eligible_steps(val_part)
+    torch.set_num_threads(config.num_threads or min(4, os.cpu_count() or 1))
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    if model is None:
+        model = ACStateModel(model_config_for(trajectory, config, observation_space))
+    elif model.config.obs_shape != trajectory.obs_shape:
+        raise ValueError(
+            f"warm-start model expects observations {model.config.obs_shape}, the trajectory "
+            f"has {trajectory.obs_shape}"
+        )
+    model.train()
+    optimiser = torch.optim.Adam(model.parameters(), lr=config.lr)
+    n_eval = min(2048, max(256, len(val_part)))
+    val_eval = _Evaluator(val_part, config.max_k, n_eval, config.seed + 1)
+    train_eval = _Evaluator(train_part, config.max_k, n_eval, config.seed + 2)
+
+    history: list[dict[str, float]] = []
+    best = (float("inf"), 0, copy.deepcopy(model.state_dict()))
+    stale, memorised = 0, False
+    bar = tqdm(range(1, config.steps + 1), desc="training", disable=not progress, leave=False)
+    running = 0.0
+    quantizer = model.quantizer
+    kl_start = 0  # a warm-started model is quantising already
+    for step in bar:
+        quantizer.restarts_enabled = step <= config.restart_until * config.steps
+        if not bool(quantizer.initialised) and _warm_up_done(model, step, config):
+            _start_quantising(model, train_part)
+            kl_start = step
+        batch = _batch(train_part, *sample_pairs(train_part, config.batch_size, config.max_k, rng))
+        terms = objective(model, batch)
+        warm = 0.0
+        if bool(quantizer.initialised):
+            warm = min(1.0, (step - kl_start) / max(1.0, config.kl_warmup * config.steps))
+        loss = (
+            sum(value for name, value in terms.items() if name not in ("kl", "commitment"))
+            + warm * config.kl_weight * terms["kl"]
+            + config.commitment_weight * terms["commitment"]
+        )
+        if not torch.isfinite(loss):
+            raise FloatingPointError(
+                f"the training loss became {float(loss)} at step {step}; lower the learning "
+                f"rate (now {config.lr}) or check the observations for NaN/inf"
+            )
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+        inverse = float(terms["inverse"].detach())
+        running = 0.9 * running + 0.1 * inverse if step > 1 else inverse
+
+        if step % config.eval_every and step != config.steps:
+            continue
+        if not bool(quantizer.initialised):
+            continue
+        noise_std = float(val_eval.noise_std(model))
+        quantizer.merge_close(config.merge_tolerance * noise_std)
+        val_loss, codes = val_eval.loss(model, objective)
+        train_loss, _ = train_eval.loss(model, objective)
+        used, perplexity = codebook_stats(codes, model.n_codes)
+        record = {
+            "step": step,
+            "train_loss": running,
+            "train_eval_loss": train_loss,
+            "val_loss": val_loss,
+            "codes_used": used,
+            "perplexity": perplexity,
+        }
+        history.append(record)
+        bar.set_postfix(train=f"{train_loss:.3f}", val=f"{val_loss:.3f}", codes=used)
+        if val_loss < best[0]:
+            best = (val_loss, step, copy.deepcopy(model.state_dict()))
+            stale = 0
+        else:
+            stale += 1
+        if val_loss - train_loss > config.memorisation_gap and not memorised:
+            memorised = True
+            warnings.warn(
+                MemorisationWarning(
+                    f"at step {step} the held-out inverse loss ({val_loss:.3f}) is "
+                    f"{val_loss - train_loss:.2f} nats above the training loss "
+                    f"({train_loss:.3f}): the encoder is memorising the trajectory (codes "
+                    "act as time stamps, not agent states). Use more data, a stronger "
+                    "bottleneck (fewer codes, higher kl_weight) or the tiles encoder."
+                ),
+                stacklevel=2,
+            )
+        if stale >= config.patience:
+            break
+    bar.close()
+    model.load_state_dict(best[2])
+    model.eval()
+    return TrainResult(model=model, history=history, best_step=best[1], memorised=memorised)

@@ -1,0 +1,194 @@
+"""Trajectories, training, checkpoints: the AC-State learner end to end on real envs."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import exo_envs  # noqa: F401
+from acstate_wrapper.bottleneck import BottleneckConfig
+from acstate_wrapper.checkpoint import CheckpointError, load_model, save_model
+from acstate_wrapper.data import Trajectory, collect_random, sample_pairs, segment_horizon
+from acstate_wrapper.discovery import score
+from acstate_wrapper.encoders import EncoderConfig, default_encoder_kind
+from acstate_wrapper.training import MemorisationWarning, TrainConfig, train
+
+SMALL = TrainConfig(steps=1500, max_k=8, eval_every=100, batch_size=128)
+
+
+@pytest.fixture(scope="module")
+def maze_data():
+    """NineMaze with one exogenous maze, grid observations: train and held-out runs."""
+    env = gym.make("ExoEnvs/NineMaze-v0", obs_type="grid", num_exo=1)
+    train_traj = collect_random(env, 2500, seed=0, progress=False)
+    test_traj = collect_random(env, 1500, seed=99, progress=False)
+    return env, train_traj, test_traj
+
+
+@pytest.fixture(scope="module")
+def trained(maze_data):
+    env, train_traj, _ = maze_data
+    return train(train_traj, SMALL, env.observation_space, progress=False)
+
+
+def test_small_maze_recovered_on_held_out_data(maze_data, trained):
+    env, train_traj, test_traj = maze_data
+    metrics, _, _, _ = score(trained.model, train_traj, test_traj, env)
+    assert metrics.accuracy >= 0.99, metrics
+    assert metrics.dynamics_error <= 1.0, metrics
+    assert metrics.parsimony >= 0.9, metrics
+    assert trained.model.encoder.selected_token() == 0  # the controlled maze's tile
+    assert not trained.memorised
+
+
+def test_save_load_round_trip_gives_identical_codes(tmp_path, maze_data, trained):
+    _, _, test_traj = maze_data
+    save_model(trained.model, tmp_path / "enc")
+    loaded = load_model(tmp_path / "enc")
+    np.testing.assert_array_equal(
+        loaded.encode(test_traj.observations), trained.model.encode(test_traj.observations)
+    )
+
+
+def test_same_seed_gives_the_same_codes(maze_data):
+    env, train_traj, test_traj = maze_data
+    config = dataclasses.replace(SMALL, steps=300)
+    codes = [
+        train(train_traj, config, env.observation_space, progress=False).model.encode(
+            test_traj.observations
+        )
+        for _ in range(2)
+    ]
+    np.testing.assert_array_equal(codes[0], codes[1])
+
+
+def test_memorisation_guard_fires_on_a_flat_encoder():
+    """A flat MLP on eight exogenous mazes and little data memorises: the guard says so."""
+    env = gym.make("ExoEnvs/NineMaze-v0", obs_type="grid")
+    traj = collect_random(env, 600, seed=0, progress=False)
+    config = TrainConfig(
+        steps=600,
+        max_k=4,
+        eval_every=50,
+        quantize_after=0.95,
+        patience=100,
+        encoder=EncoderConfig(kind="mlp", hidden=512),
+    )
+    with pytest.warns(MemorisationWarning, match="memorising the trajectory"):
+        result = train(traj, config, env.observation_space, progress=False)
+    assert result.memorised
+
+
+def test_sample_pairs_never_cross_the_end_or_a_reset():
+    starts = np.zeros(21, dtype=bool)
+    starts[10] = True  # observation 10 begins a new episode
+    horizon = segment_horizon(starts)
+    assert horizon[9] == 0 and horizon[8] == 1 and horizon[10] == 10 and horizon[19] == 1
+    traj = Trajectory.from_arrays(
+        np.zeros((21, 2)), np.zeros(20, dtype=np.int64), 2, episode_starts=starts
+    )
+    t, k = sample_pairs(traj, 5000, max_k=50, rng=np.random.default_rng(0))
+    assert (k >= 1).all() and ((t + k) <= 20).all()
+    assert not np.any((t < 10) & (t + k >= 10))
+    assert set(np.unique(k[t == 0])) == set(range(1, 10))  # k ~ U(1, K_t)
+
+
+def test_collect_marks_resets_and_keeps_ground_truth():
+    env = gym.make("ExoEnvs/NineMazeGoal-v0", obs_type="grid", max_episode_steps=7)
+    traj = collect_random(env, 30, seed=1, progress=False)
+    assert traj.endo_states.shape == (31,) and traj.exo_states.shape == (31, 8)
+    assert (traj.horizon[6::7] == 0).all()  # the step that ends each episode
+    assert traj.random_mask.all() and traj.observations.dtype == np.uint8
+
+
+def test_trajectory_save_load_and_corrupt_file(tmp_path, maze_data):
+    _, train_traj, _ = maze_data
+    path = tmp_path / "traj.npz"
+    train_traj.save(path)
+    again = Trajectory.load(path)
+    np.testing.assert_array_equal(again.observations, train_traj.observations)
+    np.testing.assert_array_equal(again.horizon, train_traj.horizon)
+    assert again.n_actions == train_traj.n_actions
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip file")
+    with pytest.raises(ValueError, match="not a trajectory file"):
+        Trajectory.load(bad)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        (
+            {"observations": np.zeros((5, 2)), "actions": np.zeros(5, np.int64)},
+            "needs 6 observations",
+        ),
+        ({"observations": np.zeros((6, 2)), "actions": np.zeros(5)}, "discrete action space"),
+        (
+            {
+                "observations": np.zeros((6, 2)),
+                "actions": np.array([0, 1, 2, 3, 9]),
+                "n_actions": 4,
+            },
+            r"actions must lie in \[0, 4\)",
+        ),
+    ],
+)
+def test_bad_trajectories_are_rejected(kwargs, match):
+    with pytest.raises((ValueError, TypeError), match=match):
+        Trajectory.from_arrays(**kwargs)
+
+
+def test_training_input_errors():
+    obs = np.zeros((11, 3), dtype=np.float32)
+    short = Trajectory.from_arrays(obs, np.zeros(10, np.int64), 2)
+    with pytest.raises(ValueError, match="fewer than max_k"):
+        train(short, TrainConfig(max_k=16), progress=False)
+    no_random = Trajectory.from_arrays(
+        np.zeros((101, 3), np.float32), np.zeros(100, np.int64), 2, random_mask=np.zeros(100, bool)
+    )
+    with pytest.raises(ValueError, match="no uniformly random action"):
+        train(no_random, TrainConfig(max_k=4), progress=False)
+    nan_obs = np.zeros((101, 3), np.float32)
+    nan_obs[5, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN or inf"):
+        train(Trajectory.from_arrays(nan_obs, np.zeros(100, np.int64), 2), progress=False)
+
+
+def test_checkpoint_errors(tmp_path, trained):
+    with pytest.raises(CheckpointError, match=r"no config\.json"):
+        load_model(tmp_path / "missing")
+    save_model(trained.model, tmp_path / "enc")
+    config_path = tmp_path / "enc" / "config.json"
+    meta = json.loads(config_path.read_text())
+    config_path.write_text(json.dumps({**meta, "format": 99}))
+    with pytest.raises(CheckpointError, match="format 99"):
+        load_model(tmp_path / "enc")
+    meta["model"]["bottleneck"]["latent_dim"] = 3  # weights no longer fit
+    config_path.write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="do not fit"):
+        load_model(tmp_path / "enc")
+    config_path.write_text(json.dumps(meta)[:-5])
+    with pytest.raises(CheckpointError, match="not valid JSON"):
+        load_model(tmp_path / "enc")
+    (tmp_path / "enc" / "weights.safetensors").write_bytes(b"garbage")
+    meta["model"]["bottleneck"]["latent_dim"] = trained.model.config.bottleneck.latent_dim
+    config_path.write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="corrupt"):
+        load_model(tmp_path / "enc")
+
+
+def test_encode_rejects_wrong_shapes(trained):
+    with pytest.raises(ValueError, match="observations must have shape"):
+        trained.model.encode(np.zeros((2, 5, 5), dtype=np.uint8))
+
+
+def test_default_encoder_kinds():
+    assert default_encoder_kind((6, 54)) == "tiles"
+    assert default_encoder_kind((80, 720, 3)) == "tiles"
+    assert default_encoder_kind((64, 64, 3)) == "cnn"
+    assert default_encoder_kind((17,)) == "mlp"
+    assert BottleneckConfig(quantizer="fsq", fsq_levels=(4, 3)).num_codes == 12
