@@ -250,7 +250,11 @@ def collect_random(
     if n_steps < 1:
         raise ValueError(f"n_steps must be >= 1, got {n_steps}")
     n_actions = int(env.action_space.n)
-    rng = np.random.default_rng(seed)
+    # The policy's stream must be independent of the env's: reset(seed=s) seeds the env
+    # with SeedSequence(s), so default_rng(s) here would replay the env's own draws as
+    # actions (exogenous agents would copy the controlled action). A spawned child
+    # sequence is independent of its parent.
+    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
     obs, info = env.reset(seed=seed)
     observations = np.empty((n_steps + 1, *np.shape(obs)), dtype=np.asarray(obs).dtype)
     actions = np.empty(n_steps, dtype=np.int64)

@@ -214,6 +214,7 @@ class TileTokenEncoder(_Scaled):
         self.blocks = nn.Sequential(*blocks)
         self.head = nn.Sequential(nn.LayerNorm(dim), nn.Linear(dim, config.out_dim))
         self.gate_logits = nn.Parameter(torch.zeros(self.n_tiles))
+        self.token_mixing = config.token_mixing
 
     def tokens(self, obs: torch.Tensor) -> torch.Tensor:
         """``[B, n_tiles, token_size]``: each tile flattened (images pooled first)."""
@@ -243,6 +244,15 @@ class TileTokenEncoder(_Scaled):
         """Index of the tile whose code is the observation's code."""
         return int(self.gate_logits.argmax())
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """``[B, n_tiles, out_dim]`` per-token features."""
-        return self.head(self.blocks(self.embed(self.tokens(obs)) + self.position))
+    def forward(self, obs: torch.Tensor, only: int | None = None) -> torch.Tensor:
+        """``[B, n_tiles, out_dim]`` per-token features, or ``[B, out_dim]`` for tile ``only``.
+
+        Without token mixing the tiles never interact, so encoding one tile costs a
+        ``n_tiles``-th of encoding them all (the selected tile, once quantising).
+        """
+        tokens = self.tokens(obs)
+        if only is not None and not self.token_mixing:
+            token = self.embed(tokens[:, only : only + 1]) + self.position[only : only + 1]
+            return self.head(self.blocks(token))[:, 0]
+        h = self.head(self.blocks(self.embed(tokens) + self.position))
+        return h if only is None else h[:, only]

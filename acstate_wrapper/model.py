@@ -95,18 +95,16 @@ class ACStateModel(nn.Module):
         return isinstance(self.encoder, TileTokenEncoder)
 
     def _encoder_features(self, obs: torch.Tensor) -> torch.Tensor:
-        h = self.encoder(obs)
         if self.tokenised and bool(self.quantizer.initialised):
             # once quantising, only the selected tile's token carries the code
-            h = h[:, self.encoder.selected_token()]
-        return h
+            return self.encoder(obs, only=self.encoder.selected_token())
+        return self.encoder(obs)
 
     def features(self, obs: torch.Tensor) -> torch.Tensor:
         """The Gaussian means before quantisation (what the codebook clusters)."""
-        h = self.encoder(obs)
         if self.tokenised:
-            h = h[:, self.encoder.selected_token()]
-        return self.gaussian(h)[0]
+            return self.gaussian(self.encoder(obs, only=self.encoder.selected_token()))[0]
+        return self.gaussian(self.encoder(obs))[0]
 
     def forward_encode(self, obs: torch.Tensor) -> Encoded:
         """Codes and bottleneck terms; ``[B, n_tiles, ...]`` for tokens before quantising."""

@@ -142,7 +142,7 @@ def _warm_up_done(model: ACStateModel, step: int, config: TrainConfig) -> bool:
     if step <= config.quantize_after * config.steps:
         return False
     if model.tokenised and step <= 0.5 * config.steps:
-        return float(model.encoder.token_weights().max()) > 0.9
+        return float(model.encoder.token_weights().detach().max()) > 0.9
     return True
 
 
