@@ -177,11 +177,12 @@ class TileTokenEncoder(_Scaled):
     tiles too when ``token_mixing``, through a gate that starts nearly shut).
 
     The encoder returns one feature vector *per token*. Each token gets its own code and
-    its own inverse prediction, and a learned selection gate over token positions
-    weighs them as a mixture: the gate moves to the tile whose codes predict the
-    actions, and the code of an observation is the code of the selected token. A single
-    token cannot act as a time stamp the way a mixture of all tiles can, so this prior
-    keeps the exogenous tiles out of the code instead of merely down-weighting them.
+    its own inverse prediction, and a selection gate over token positions weighs their
+    losses: the gate moves to the tile whose codes predict the actions on *held-out*
+    data (a tile that merely memorises its own training block does not), and the code
+    of an observation is the code of the selected token. A single token cannot act as
+    a time stamp the way a mixture of all tiles can, so this prior keeps the exogenous
+    tiles out of the code instead of merely down-weighting them.
     """
 
     def __init__(self, obs_shape: tuple[int, ...], low: float, high: float, config: EncoderConfig):
@@ -213,7 +214,8 @@ class TileTokenEncoder(_Scaled):
             blocks.append(GatedResidual(channel, dim))
         self.blocks = nn.Sequential(*blocks)
         self.head = nn.Sequential(nn.LayerNorm(dim), nn.Linear(dim, config.out_dim))
-        self.gate_logits = nn.Parameter(torch.zeros(self.n_tiles))
+        # set by the trainer from each token's held-out inverse loss (see training.py)
+        self.register_buffer("gate_logits", torch.zeros(self.n_tiles))
         self.token_mixing = config.token_mixing
 
     def tokens(self, obs: torch.Tensor) -> torch.Tensor:
@@ -232,13 +234,9 @@ class TileTokenEncoder(_Scaled):
             x = F.avg_pool2d(x, self.pool)
         return x.reshape(batch, self.n_tiles, -1)
 
-    GATE_SCALE = 10.0
-    """The gate's logits are scaled up so that, under Adam, the gate moves as fast as the
-    experts learn (its gradients are tiny early on, when all tokens predict alike)."""
-
     def token_weights(self) -> torch.Tensor:
         """``[n_tiles]`` softmax weights of the selection gate."""
-        return torch.softmax(self.GATE_SCALE * self.gate_logits, dim=0)
+        return torch.softmax(self.gate_logits, dim=0)
 
     def selected_token(self) -> int:
         """Index of the tile whose code is the observation's code."""

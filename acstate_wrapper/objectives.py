@@ -48,17 +48,26 @@ def inverse_nll(model: ACStateModel, logits: torch.Tensor, actions: torch.Tensor
     """Mean negative log-likelihood of the actions.
 
     Per-token logits ``[B, n_tiles, A]``: each token predicts on its own, and the loss
-    is the selection gate's weighted average of the per-token losses. Every token's
-    predictor stays an honest model of its own tile, and the gate's gradient moves it
-    towards the token with the lowest loss: the tile that the actions control.
+    is the selection gate's weighted average of the per-token losses, so every token's
+    predictor stays an honest model of its own tile (the trainer moves the gate).
     """
     if logits.dim() == 2:
         return F.cross_entropy(logits, actions)
+    return (per_token_nll(logits, actions) * model.encoder.token_weights()).sum()
+
+
+def per_token_nll(logits: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """``[n_tiles]`` mean negative log-likelihood of each token's own prediction."""
     n_tokens = logits.shape[1]
-    per_token = F.cross_entropy(
-        logits.reshape(-1, logits.shape[-1]), actions.repeat_interleave(n_tokens), reduction="none"
-    ).reshape(-1, n_tokens)
-    return (per_token.mean(0) * model.encoder.token_weights()).sum()
+    return (
+        F.cross_entropy(
+            logits.reshape(-1, logits.shape[-1]),
+            actions.repeat_interleave(n_tokens),
+            reduction="none",
+        )
+        .reshape(-1, n_tokens)
+        .mean(0)
+    )
 
 
 Objective = Callable[[ACStateModel, PairBatch], dict[str, torch.Tensor]]

@@ -27,7 +27,10 @@ from acstate_wrapper.bottleneck import BottleneckConfig, codebook_stats
 from acstate_wrapper.data import Trajectory, eligible_steps, sample_pairs
 from acstate_wrapper.encoders import EncoderConfig
 from acstate_wrapper.model import ACStateModel, ModelConfig
-from acstate_wrapper.objectives import PairBatch, get_objective
+from acstate_wrapper.objectives import PairBatch, encode_pair, get_objective, per_token_nll
+
+GATE_TEMPERATURE = 0.02
+"""Nats: a tile whose held-out loss is 0.1 below another's gets ~150x its weight."""
 
 
 class MemorisationWarning(UserWarning):
@@ -52,6 +55,8 @@ class TrainConfig:
         commitment_weight: weight of the quantiser's commitment loss.
         quantize_after: fraction of ``steps`` trained without quantisation (warm-up);
             then the codebook starts from k-means on the learned features.
+        warmup_k: the largest horizon used during the warm-up, where short horizons give
+            the strongest signal for finding the controlled features.
         merge_tolerance: codes closer than this many noise standard deviations of the
             Gaussian bottleneck are merged at every validation (they carry nothing the
             inverse model can tell apart).
@@ -77,6 +82,7 @@ class TrainConfig:
     kl_warmup: float = 0.2
     commitment_weight: float = 0.25
     quantize_after: float = 0.4
+    warmup_k: int = 4
     merge_tolerance: float = 0.5
     restart_until: float = 0.0
     val_fraction: float = 0.2
@@ -160,9 +166,22 @@ def _start_quantising(model: ACStateModel, trajectory: Trajectory, n_sample: int
 class _Evaluator:
     """Inverse loss on a fixed set of pairs, in evaluation mode (codes without noise)."""
 
-    def __init__(self, trajectory: Trajectory, max_k: int, n_pairs: int, seed: int) -> None:
+    def __init__(
+        self, trajectory: Trajectory, max_k: int, n_pairs: int, seed: int, warmup_k: int = 4
+    ) -> None:
         rng = np.random.default_rng(seed)
         self.batch = _batch(trajectory, *sample_pairs(trajectory, n_pairs, max_k, rng))
+        self.short = _batch(trajectory, *sample_pairs(trajectory, n_pairs, warmup_k, rng))
+
+    @torch.no_grad()
+    def update_gate(self, model: ACStateModel) -> None:
+        """Point the token-selection gate at the tokens with the lowest held-out loss."""
+        model.eval()
+        now, later = encode_pair(model, self.short)
+        logits = model.inverse_logits(now.quantized.vectors, later.quantized.vectors, self.short.k)
+        losses = per_token_nll(logits, self.short.actions)
+        model.encoder.gate_logits.copy_(-(losses - losses.min()) / GATE_TEMPERATURE)
+        model.train()
 
     @torch.no_grad()
     def noise_std(self, model: ACStateModel) -> float:
@@ -226,7 +245,7 @@ def train(
     model.train()
     optimiser = torch.optim.Adam(model.parameters(), lr=config.lr)
     n_eval = min(2048, max(256, len(val_part)))
-    val_eval = _Evaluator(val_part, config.max_k, n_eval, config.seed + 1)
+    val_eval = _Evaluator(val_part, config.max_k, n_eval, config.seed + 1, config.warmup_k)
     train_eval = _Evaluator(train_part, config.max_k, n_eval, config.seed + 2)
 
     history: list[dict[str, float]] = []
@@ -241,7 +260,9 @@ def train(
         if not bool(quantizer.initialised) and _warm_up_done(model, step, config):
             _start_quantising(model, train_part)
             kl_start = step
-        batch = _batch(train_part, *sample_pairs(train_part, config.batch_size, config.max_k, rng))
+        # short horizons while warming up: their inverse signal is the strongest
+        max_k = config.max_k if bool(quantizer.initialised) else min(config.max_k, config.warmup_k)
+        batch = _batch(train_part, *sample_pairs(train_part, config.batch_size, max_k, rng))
         terms = objective(model, batch)
         warm = 0.0
         if bool(quantizer.initialised):
@@ -265,6 +286,8 @@ def train(
         if step % config.eval_every and step != config.steps:
             continue
         if not bool(quantizer.initialised):
+            if model.tokenised:
+                val_eval.update_gate(model)
             continue
         noise_std = float(val_eval.noise_std(model))
         quantizer.merge_close(config.merge_tolerance * noise_std)
