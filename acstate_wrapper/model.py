@@ -1,8 +1,10 @@
 """The AC-State model: encoder -> Gaussian bottleneck -> quantiser, and the inverse head.
 
 ``f(x)`` is the discrete code; the multi-step inverse head predicts the first action
-``a_t`` from ``(f(x_t), f(x_{t+k}), k)``. Only torch is imported here: the model knows
-nothing of environments or Stable-Baselines3.
+``a_t`` from ``(f(x_t), f(x_{t+k}), k)``. A baseline objective's own head (decoder,
+forward model, contrastive projection; see :mod:`acstate_wrapper.heads`) is built from
+``ModelConfig.head``. Only torch is imported here: the model knows nothing of
+environments or Stable-Baselines3.
 """
 
 from __future__ import annotations
@@ -20,11 +22,16 @@ from acstate_wrapper.bottleneck import (
     build_quantizer,
 )
 from acstate_wrapper.encoders import EncoderConfig, TileTokenEncoder, build_encoder
+from acstate_wrapper.heads import build_head
 
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Everything needed to rebuild a model: observation format, actions, architecture."""
+    """Everything needed to rebuild a model: observation format, actions, architecture.
+
+    ``head`` names a baseline objective's extra head (one of
+    :data:`acstate_wrapper.heads.HEAD_KINDS`), or None for AC-State's inverse head alone.
+    """
 
     obs_shape: tuple[int, ...]
     obs_dtype: str
@@ -36,6 +43,7 @@ class ModelConfig:
     bottleneck: BottleneckConfig = field(default_factory=BottleneckConfig)
     head_hidden: int = 256
     k_embedding: int = 32
+    head: str | None = None
 
 
 @dataclass
@@ -57,7 +65,7 @@ class Encoded:
 
 
 class ACStateModel(nn.Module):
-    """Encoder, bottleneck and multi-step inverse head.
+    """Encoder, bottleneck, multi-step inverse head and the objective's head, if any.
 
     Example:
         >>> config = ModelConfig(obs_shape=(4,), obs_dtype="float32", obs_low=0.0,
@@ -83,6 +91,15 @@ class ACStateModel(nn.Module):
             nn.Linear(config.head_hidden, config.head_hidden),
             nn.ReLU(),
             nn.Linear(config.head_hidden, config.n_actions),
+        )
+        self.head = build_head(
+            config.head,
+            config.obs_shape,
+            config.obs_low,
+            config.obs_high,
+            latent,
+            config.n_actions,
+            config.head_hidden,
         )
 
     @property

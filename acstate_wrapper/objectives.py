@@ -1,14 +1,34 @@
-"""Training objectives: the AC-State multi-step inverse loss.
+"""Training objectives: the AC-State multi-step inverse loss and the paper's baselines.
 
 An objective takes the model and a batch of pairs ``(x_t, x_{t+k}, a_t, k)`` and returns
-named loss terms; the trainer adds the bottleneck terms on both ends and sums them.
-Baselines plug in here under their own names, sharing the encoder and bottleneck.
+named loss terms: its main loss under ``"inverse"`` (the trainer validates on it) and
+the bottleneck terms ``"kl"`` and ``"commitment"`` on both ends; the trainer weighs the
+bottleneck terms and sums the rest. Every objective shares the encoder and bottleneck,
+so in the paper's tables only the objective differs:
+
+* ``acstate``: multi-step inverse model, ``-log P(a_t | f(x_t), f(x_{t+k}), k)``;
+* ``one_step_inverse``: the same with ``k = 1`` only (merges states that look alike
+  one step away, e.g. the arm's middle row);
+* ``autoencoder``: reconstruct ``x_t`` from ``f(x_t)`` (squared error);
+* ``forward``: predict ``x_{t+1}`` from ``f(x_t)`` and ``a_t`` (squared error);
+* ``contrastive``: temporal InfoNCE, ``f(x_t)`` against ``f(x_{t+k})`` among the batch;
+* ``simclr``: InfoNCE between two augmentations (shift, brightness) of ``x_t``.
+
+Before quantisation the tile-token encoder gives one vector per tile ``[B, n_tiles, D]``;
+every loss is then computed per token and averaged with the selection gate's weights
+(:func:`token_average`), as the inverse loss is.
+
+Example:
+    >>> sorted(OBJECTIVES)
+    ['acstate', 'autoencoder', 'contrastive', 'forward', 'one_step_inverse', 'simclr']
+    >>> get_objective("forward").head, get_objective("forward").max_k
+    ('forward', 1)
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 import torch.nn.functional as F
@@ -37,11 +57,143 @@ def multi_step_inverse(model: ACStateModel, batch: PairBatch) -> dict[str, torch
     """``-log P(a_t | f(x_t), f(x_{t+k}), k)`` (paper, equation 1)."""
     now, later = encode_pair(model, batch)
     logits = model.inverse_logits(now.quantized.vectors, later.quantized.vectors, batch.k)
+    return {"inverse": inverse_nll(model, logits, batch.actions), **bottleneck_terms(now, later)}
+
+
+def one_step_inverse(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor]:
+    """``-log P(a_t | f(x_t), f(x_{t+1}))``: the multi-step loss at ``k = 1`` only."""
+    _require_one_step(batch, "one_step_inverse")
+    return multi_step_inverse(model, batch)
+
+
+def autoencoder(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor]:
+    """Squared error reconstructing both ends of each pair from their own codes."""
+    now, later = encode_pair(model, batch)
+    decoder = _head(model, "decoder")
+    error = _squared_error(
+        decoder(torch.cat([now.quantized.vectors, later.quantized.vectors])),
+        decoder.target(torch.cat([batch.now, batch.later])),
+    )
+    return {"inverse": token_average(model, error), **bottleneck_terms(now, later)}
+
+
+def forward_model(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor]:
+    """Squared error predicting ``x_{t+1}`` from ``f(x_t)`` and ``a_t``."""
+    _require_one_step(batch, "forward")
+    now, later = encode_pair(model, batch)
+    decoder = _head(model, "forward")
+    error = _squared_error(
+        decoder(now.quantized.vectors, batch.actions), decoder.target(batch.later)
+    )
+    return {"inverse": token_average(model, error), **bottleneck_terms(now, later)}
+
+
+def temporal_contrastive(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor]:
+    """InfoNCE: ``f(x_{t+k})`` is the positive of ``f(x_t)``, the batch's others negatives."""
+    now, later = encode_pair(model, batch)
+    loss = info_nce(model, now.quantized.vectors, later.quantized.vectors)
+    return {"inverse": loss, **bottleneck_terms(now, later)}
+
+
+def simclr(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor]:
+    """InfoNCE between two random augmentations of each ``x_t`` (Chen et al., 2020)."""
+    views = PairBatch(
+        now=augment(batch.now, model.config.obs_low, model.config.obs_high),
+        later=augment(batch.now, model.config.obs_low, model.config.obs_high),
+        actions=batch.actions,
+        k=batch.k,
+    )
+    return temporal_contrastive(model, views)
+
+
+def bottleneck_terms(now: Encoded, later: Encoded) -> dict[str, torch.Tensor]:
+    """The bottleneck's KL and commitment losses on both ends of each pair."""
     return {
-        "inverse": inverse_nll(model, logits, batch.actions),
         "kl": (now.kl + later.kl).mean(),
         "commitment": (now.quantized.commitment + later.quantized.commitment).mean(),
     }
+
+
+def token_average(model: ACStateModel, per_row: torch.Tensor) -> torch.Tensor:
+    """Mean of a per-row loss ``[B]``, or of a per-token one ``[B, n_tiles]`` weighted by
+    the token-selection gate (each token's loss is its own tile's)."""
+    if per_row.dim() == 1:
+        return per_row.mean()
+    return (per_row.mean(0) * model.encoder.token_weights()).sum()
+
+
+CONTRASTIVE_TEMPERATURE = 0.1
+
+
+def info_nce(model: ACStateModel, first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
+    """Symmetric InfoNCE of projected, normalised vectors; row ``i`` of each is a positive
+    pair, every other row of the batch a negative. Per-token vectors: one loss per token."""
+    project = _head(model, "projection")
+    a = F.normalize(project(first), dim=-1)
+    b = F.normalize(project(second), dim=-1)
+    if a.dim() == 2:
+        a, b = a.unsqueeze(1), b.unsqueeze(1)
+    logits = torch.einsum("bnd,cnd->nbc", a, b) / CONTRASTIVE_TEMPERATURE  # [n, B, B]
+    n_tokens, rows = logits.shape[:2]
+    targets = torch.arange(rows).repeat(n_tokens)
+    per_row = 0.5 * (
+        F.cross_entropy(logits.reshape(-1, rows), targets, reduction="none")
+        + F.cross_entropy(logits.transpose(1, 2).reshape(-1, rows), targets, reduction="none")
+    )
+    per_row = per_row.reshape(n_tokens, rows).T  # [B, n]
+    return token_average(model, per_row if first.dim() == 3 else per_row[:, 0])
+
+
+AUGMENT_SHIFT = 4
+"""SimCLR: the largest random translation, in elements of the first two axes."""
+AUGMENT_BRIGHTNESS = 0.2
+"""SimCLR: the largest random change of contrast and of brightness, as a fraction."""
+
+
+def augment(obs: torch.Tensor, low: float, high: float) -> torch.Tensor:
+    """Randomly translated (edges replicated) and brightness-jittered float copies.
+
+    Works on images ``[B, H, W, C]`` and grids ``[B, H, W]``; vectors cannot be shifted.
+    """
+    if obs.dim() < 3:
+        raise ValueError(
+            f"simclr augments images or grids (B, H, W[, C]), got observations of shape "
+            f"{tuple(obs.shape[1:])}; use the 'contrastive' objective for vectors"
+        )
+    batch, height, width = obs.shape[:3]
+    shift = torch.randint(-AUGMENT_SHIFT, AUGMENT_SHIFT + 1, (2, batch, 1))
+    rows = (torch.arange(height) + shift[0]).clamp(0, height - 1)
+    cols = (torch.arange(width) + shift[1]).clamp(0, width - 1)
+    x = obs.float()[torch.arange(batch)[:, None, None], rows[:, :, None], cols[:, None, :]]
+    jitter = (torch.rand(2, batch) * 2 - 1) * AUGMENT_BRIGHTNESS
+    view = (batch,) + (1,) * (obs.dim() - 1)
+    x = x * (1 + jitter[0].view(view)) + jitter[1].view(view) * (high - low)
+    return x.clamp(low, high)
+
+
+def _squared_error(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """``[B]`` (or ``[B, n_tiles]`` for per-token predictions) mean squared error."""
+    if prediction.dim() == 3:
+        target = target.unsqueeze(1)
+    return (prediction - target).pow(2).mean(-1)
+
+
+def _head(model: ACStateModel, kind: str) -> torch.nn.Module:
+    if model.config.head != kind:
+        raise ValueError(
+            f"this objective needs a model built with ModelConfig(head={kind!r}), got "
+            f"head={model.config.head!r}; train with acstate_wrapper.discovery.fit, which builds it"
+        )
+    assert model.head is not None
+    return model.head
+
+
+def _require_one_step(batch: PairBatch, name: str) -> None:
+    if bool((batch.k != 1).any()):
+        raise ValueError(
+            f"the {name!r} objective trains on one-step pairs only; set TrainConfig(max_k=1) "
+            "(acstate_wrapper.discovery.fit does)"
+        )
 
 
 def inverse_nll(model: ACStateModel, logits: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
@@ -72,11 +224,66 @@ def per_token_nll(logits: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
 
 Objective = Callable[[ACStateModel, PairBatch], dict[str, torch.Tensor]]
 
-OBJECTIVES: dict[str, Objective] = {"acstate": multi_step_inverse}
+
+@dataclass(frozen=True)
+class ObjectiveSpec:
+    """A registered objective: its loss, the head it needs and the horizon it allows.
+
+    Calling the spec computes the loss, so the trainer treats it as an :data:`Objective`.
+
+    Attributes:
+        loss: ``loss(model, batch) -> terms``.
+        summary: one line for ``--help`` and tables.
+        head: the :data:`~acstate_wrapper.heads.HEAD_KINDS` entry the model needs, or None.
+        max_k: the largest horizon the loss accepts (None: any).
+        label: the method's name in the paper's tables.
+    """
+
+    loss: Objective = field(repr=False)
+    summary: str
+    head: str | None = None
+    max_k: int | None = None
+    label: str = ""
+
+    def __call__(self, model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor]:
+        return self.loss(model, batch)
+
+
+OBJECTIVES: dict[str, ObjectiveSpec] = {
+    "acstate": ObjectiveSpec(
+        multi_step_inverse, "multi-step inverse model (AC-State)", label="AC-State"
+    ),
+    "one_step_inverse": ObjectiveSpec(
+        one_step_inverse, "one-step inverse model", max_k=1, label="1-Step Inverse"
+    ),
+    "autoencoder": ObjectiveSpec(
+        autoencoder, "reconstruct x_t from its code", head="decoder", label="Autoencoder"
+    ),
+    "forward": ObjectiveSpec(
+        forward_model,
+        "predict x_{t+1} from the code and action",
+        head="forward",
+        max_k=1,
+        label="Forward Generative",
+    ),
+    "contrastive": ObjectiveSpec(
+        temporal_contrastive,
+        "temporal InfoNCE between x_t and x_{t+k}",
+        head="projection",
+        label="Contrastive",
+    ),
+    "simclr": ObjectiveSpec(
+        simclr,
+        "InfoNCE between two augmentations of x_t",
+        head="projection",
+        label="SimCLR",
+    ),
+}
 """Objectives by name, selectable in :class:`~acstate_wrapper.training.TrainConfig`."""
 
 
-def get_objective(name: str) -> Objective:
+def get_objective(name: str) -> ObjectiveSpec:
+    """The registered objective ``name``; unknown names list the valid ones."""
     if name not in OBJECTIVES:
         raise ValueError(f"unknown objective {name!r}; choose one of {sorted(OBJECTIVES)}")
     return OBJECTIVES[name]

@@ -1,0 +1,114 @@
+"""Objective heads of the baselines: observation decoders and a contrastive projection.
+
+AC-State needs only its inverse head (in :mod:`acstate_wrapper.model`). The baselines
+of the paper's tables put another head on the *same* encoder and bottleneck:
+
+* ``"decoder"``: the autoencoder reconstructs the observation from its code;
+* ``"forward"``: the forward generative model predicts the next observation from the
+  code and the action;
+* ``"projection"``: the contrastive models compare projected codes (InfoNCE).
+
+A model builds the head its :class:`~acstate_wrapper.model.ModelConfig` names, so the
+head's weights are ordinary submodule parameters: the optimiser sees them and
+checkpoints save and reload them. Decoders predict a :class:`ReconstructionTarget`, the
+observation scaled to [0, 1] and average-pooled to a few pixels a side, which keeps
+them small enough for a CPU.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+HEAD_KINDS = ("decoder", "forward", "projection")
+
+TARGET_SIDE = 16
+"""Images are average-pooled until their height is at most this many pixels."""
+
+PROJECTION_DIM = 32
+
+
+class ReconstructionTarget(nn.Module):
+    """Raw observations -> ``float32[B, size]``: scaled to [0, 1], images pooled.
+
+    2-D grids and vectors are kept at full resolution (they are small); ``(H, W, C)``
+    images are average-pooled by ``ceil(H / TARGET_SIDE)``.
+    """
+
+    def __init__(self, obs_shape: tuple[int, ...], low: float, high: float) -> None:
+        super().__init__()
+        self.image = len(obs_shape) == 3
+        self.pool = max(1, -(-obs_shape[0] // TARGET_SIDE)) if self.image else 1
+        self.low, self.scale = float(low), 1.0 / (high - low) if high > low else 1.0
+        with torch.no_grad():
+            self.size = self(torch.zeros(1, *obs_shape)).shape[1]
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = (obs.float() - self.low) * self.scale
+        if self.image:
+            x = x.permute(0, 3, 1, 2)
+            if self.pool > 1:
+                x = F.avg_pool2d(x, self.pool, ceil_mode=True)
+        return x.flatten(1)
+
+
+def _mlp(in_dim: int, hidden: int, out_dim: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Linear(in_dim, hidden),
+        nn.ReLU(),
+        nn.Linear(hidden, hidden),
+        nn.ReLU(),
+        nn.Linear(hidden, out_dim),
+    )
+
+
+class ObservationDecoder(nn.Module):
+    """Code vector (plus, for a forward model, the one-hot action) -> reconstruction target.
+
+    Per-token vectors ``[B, n_tiles, D]`` give per-token predictions ``[B, n_tiles, size]``.
+    """
+
+    def __init__(
+        self,
+        latent_dim: int,
+        hidden: int,
+        target: ReconstructionTarget,
+        n_actions: int = 0,
+    ) -> None:
+        super().__init__()
+        self.target = target
+        self.n_actions = n_actions
+        self.net = _mlp(latent_dim + n_actions, hidden, target.size)
+
+    def forward(self, vectors: torch.Tensor, actions: torch.Tensor | None = None) -> torch.Tensor:
+        if self.n_actions:
+            if actions is None:
+                raise ValueError("a forward decoder predicts from the code *and* the action")
+            one_hot = F.one_hot(actions, self.n_actions).to(vectors.dtype)
+            if vectors.dim() == 3:
+                one_hot = one_hot.unsqueeze(1).expand(-1, vectors.shape[1], -1)
+            vectors = torch.cat([vectors, one_hot], dim=-1)
+        return self.net(vectors)
+
+
+def build_head(
+    kind: str | None,
+    obs_shape: tuple[int, ...],
+    low: float,
+    high: float,
+    latent_dim: int,
+    n_actions: int,
+    hidden: int,
+) -> nn.Module | None:
+    """The head ``kind`` names (None: no head, as for AC-State itself)."""
+    if kind is None:
+        return None
+    if kind not in HEAD_KINDS:
+        raise ValueError(f"unknown head {kind!r}; choose None or one of {HEAD_KINDS}")
+    if kind == "projection":
+        return _mlp(latent_dim, hidden, PROJECTION_DIM)
+    target = ReconstructionTarget(obs_shape, low, high)
+    return ObservationDecoder(
+        latent_dim, hidden, target, n_actions=n_actions if kind == "forward" else 0
+    )
