@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 from acstate_wrapper.checkpoint import save_model
 from acstate_wrapper.data import Trajectory, collect_random
@@ -26,8 +27,15 @@ from acstate_wrapper.metrics import (
     evaluate_codes,
 )
 from acstate_wrapper.model import ACStateModel
+from acstate_wrapper.objectives import get_objective
 from acstate_wrapper.plots import plot_code_map, plot_cooccurrence
-from acstate_wrapper.training import TrainConfig, train
+from acstate_wrapper.training import (
+    TrainConfig,
+    TrainResult,
+    _spread_sample,
+    model_config_for,
+    train,
+)
 
 HELD_OUT_SEED_OFFSET = 10_000
 
@@ -45,6 +53,7 @@ class DiscoveryReport:
     timings: dict[str, float]
     best_step: int
     memorised: bool
+    objective: str = "acstate"
     history: list[dict[str, float]] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
@@ -120,6 +129,58 @@ def score(
     return held_out, on_train, train_codes, test_codes
 
 
+def objective_config(config: TrainConfig, objective: str) -> TrainConfig:
+    """``config`` set to train ``objective``, its horizon capped where the objective needs
+    (the one-step inverse and forward models see ``k = 1`` only)."""
+    spec = get_objective(objective)
+    max_k = config.max_k if spec.max_k is None else min(config.max_k, spec.max_k)
+    return replace(config, objective=objective, max_k=max_k, warmup_k=min(config.warmup_k, max_k))
+
+
+def fit(
+    trajectory: Trajectory,
+    config: TrainConfig,
+    observation_space: gym.Space | None = None,
+    progress: bool = True,
+) -> TrainResult:
+    """:func:`~acstate_wrapper.training.train` for any registered objective.
+
+    Applies :func:`objective_config` and, for a baseline, starts from a fresh model with
+    the head its objective needs (decoder, forward model or projection).
+    """
+    config = objective_config(config, config.objective)
+    model = None
+    head = get_objective(config.objective).head
+    if head is not None:
+        torch.manual_seed(config.seed)
+        model = ACStateModel(
+            replace(model_config_for(trajectory, config, observation_space), head=head)
+        )
+        model.encoder.fit_statistics(_spread_sample(trajectory.split(config.val_fraction)[0]))
+    return train(trajectory, config, observation_space, progress=progress, model=model)
+
+
+def collect_runs(
+    env_id: str,
+    env_kwargs: dict[str, Any],
+    samples: int,
+    eval_samples: int,
+    seed: int,
+    progress: bool = True,
+) -> tuple[gym.Env, Trajectory, Trajectory]:
+    """The env, a random-policy training trajectory of ``samples`` steps, and a held-out
+    one of ``eval_samples`` steps from another seed (fresh exogenous noise)."""
+    env = make_env(env_id, env_kwargs)
+    trajectory = collect_random(env, samples, seed=seed, progress=progress)
+    held_out = collect_random(
+        make_env(env_id, env_kwargs),
+        eval_samples,
+        seed=seed + HELD_OUT_SEED_OFFSET,
+        progress=progress,
+    )
+    return env, trajectory, held_out
+
+
 def discover(
     env_id: str,
     samples: int = 3000,
@@ -129,23 +190,24 @@ def discover(
     out: str | Path | None = None,
     eval_samples: int = 3000,
     progress: bool = True,
+    objective: str | None = None,
 ) -> tuple[ACStateModel, DiscoveryReport]:
-    """Collect, train and evaluate on a fresh held-out trajectory; write results to ``out``."""
+    """Collect, train and evaluate on a fresh held-out trajectory; write results to ``out``.
+
+    ``objective`` (a name from :data:`~acstate_wrapper.objectives.OBJECTIVES`) overrides
+    ``config.objective``; the baselines train the same encoder and bottleneck.
+    """
     env_kwargs = dict(env_kwargs or {})
     config = config or TrainConfig(seed=seed)
-    env = make_env(env_id, env_kwargs)
+    config = objective_config(config, objective or config.objective)  # validates early
     timings: dict[str, float] = {}
     start = time.perf_counter()
-    trajectory = collect_random(env, samples, seed=seed, progress=progress)
-    held_out = collect_random(
-        make_env(env_id, env_kwargs),
-        eval_samples,
-        seed=seed + HELD_OUT_SEED_OFFSET,
-        progress=progress,
+    env, trajectory, held_out = collect_runs(
+        env_id, env_kwargs, samples, eval_samples, seed, progress
     )
     timings["collect"] = time.perf_counter() - start
     start = time.perf_counter()
-    result = train(trajectory, config, env.observation_space, progress=progress)
+    result = fit(trajectory, config, env.observation_space, progress=progress)
     timings["train"] = time.perf_counter() - start
     start = time.perf_counter()
     metrics, train_metrics, train_codes, test_codes = score(result.model, trajectory, held_out, env)
@@ -155,6 +217,7 @@ def discover(
         env_kwargs=env_kwargs,
         samples=samples,
         seed=seed,
+        objective=config.objective,
         metrics=metrics,
         train_metrics=train_metrics,
         timings=timings,
@@ -182,7 +245,13 @@ def write_outputs(
     """Encoder folder, metrics.json, report.md and PNG plots under ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     save_model(
-        model, out / "encoder", extra={"env_id": report.env_id, "env_kwargs": report.env_kwargs}
+        model,
+        out / "encoder",
+        extra={
+            "env_id": report.env_id,
+            "env_kwargs": report.env_kwargs,
+            "objective": report.objective,
+        },
     )
     (out / "metrics.json").write_text(json.dumps(report.as_dict(), indent=2))
     assert test_traj.endo_states is not None and train_traj.endo_states is not None
@@ -206,7 +275,7 @@ def write_outputs(
         figures.append("code_map.png")
     mapping = code_to_ground(train_codes, train_traj.endo_states)
     lines = [
-        f"# AC-State discovery on `{report.env_id}`",
+        f"# Latent-state discovery on `{report.env_id}`, objective `{report.objective}`",
         "",
         f"kwargs `{json.dumps(report.env_kwargs)}`, {report.samples} random-policy samples, seed "
         f"{report.seed}; metrics on a fresh held-out trajectory of {report.metrics.steps} steps.",

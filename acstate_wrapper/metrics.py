@@ -146,6 +146,36 @@ def tabular_inverse_loss(table: np.ndarray, labels: np.ndarray, k: int) -> float
     return float(-(joint[mask] * np.log((joint / np.where(pair > 0, pair, 1))[mask])).sum())
 
 
+def code_mean_observations(codes: np.ndarray, observations: np.ndarray, n_codes: int) -> np.ndarray:
+    """``float32[n_codes, *obs_shape]``: the mean observation of each code.
+
+    This is the decoder that minimises squared reconstruction error from a discrete code
+    (what a small network trained on the frozen codes converges to), in closed form.
+    Codes never seen get the mean of all observations.
+    """
+    overall = observations.mean(axis=0, dtype=np.float64)
+    means = np.broadcast_to(overall, (n_codes, *observations.shape[1:])).astype(np.float32)
+    for code in np.unique(codes):
+        means[code] = observations[codes == code].mean(axis=0, dtype=np.float64)
+    return means
+
+
+def reconstruction_error(
+    means: np.ndarray, codes: np.ndarray, observations: np.ndarray, chunk: int = 1024
+) -> float:
+    """Root-mean-square error (observation units) of reconstructing each observation by
+    its code's row of ``means`` (:func:`code_mean_observations` of the training data).
+
+    High means the codes discard what the observation shows beyond them: exogenous noise
+    for a good endogenous encoder (the paper's "image reconstruction error").
+    """
+    squared = 0.0
+    for start in range(0, len(codes), chunk):
+        block = observations[start : start + chunk].astype(np.float32)
+        squared += float(((block - means[codes[start : start + chunk]]) ** 2).sum())
+    return float(np.sqrt(squared / observations.size))
+
+
 @dataclass
 class DiscoveryMetrics:
     """The figures AC-State is judged by (accuracy and purity as fractions, DDE in %)."""

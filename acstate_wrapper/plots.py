@@ -1,4 +1,4 @@
-"""Figures for discovered codes: co-occurrence heat maps and code-to-cell maps.
+"""Figures for discovered codes: co-occurrence heat maps, code-to-cell maps, image grids.
 
 Plotting is kept apart from computing: these functions take the arrays that
 :mod:`acstate_wrapper.metrics` produces and write PNG files with matplotlib (Agg backend,
@@ -16,20 +16,68 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 
-def plot_cooccurrence(counts: np.ndarray, path: str | Path, title: str = "") -> Path:
-    """Heat map of ``counts[ground, code]``; codes ordered by their most frequent state."""
-    used = np.flatnonzero(counts.sum(axis=0))
-    order = used[np.argsort(counts[:, used].argmax(axis=0), kind="stable")]
-    figure, axes = plt.subplots(figsize=(max(4.0, 0.12 * len(order) + 2), 4.5))
-    image = axes.imshow(np.log1p(counts[:, order]), aspect="auto", cmap="viridis")
-    axes.set_xlabel(f"learned code ({len(order)} used, ordered by modal state)")
-    axes.set_ylabel("ground-truth endogenous state")
-    axes.set_title(title or "co-occurrence (log1p counts)")
-    figure.colorbar(image, ax=axes, label="log(1 + count)")
+def _save(figure, path: str | Path) -> Path:
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)
     return Path(path)
+
+
+def _draw_cooccurrence(figure, axes, counts: np.ndarray, title: str) -> None:
+    """One heat map of ``counts[ground, code]``, codes ordered by their most frequent state."""
+    used = np.flatnonzero(counts.sum(axis=0))
+    order = used[np.argsort(counts[:, used].argmax(axis=0), kind="stable")]
+    image = axes.imshow(np.log1p(counts[:, order]), aspect="auto", cmap="viridis")
+    axes.set_xlabel(f"learned code ({len(order)} used, ordered by modal state)")
+    axes.set_ylabel("ground-truth endogenous state")
+    axes.set_title(title)
+    figure.colorbar(image, ax=axes, label="log(1 + count)")
+
+
+def plot_cooccurrence(counts: np.ndarray, path: str | Path, title: str = "") -> Path:
+    """Heat map of ``counts[ground, code]``; codes ordered by their most frequent state."""
+    n_used = int((counts.sum(axis=0) > 0).sum())
+    figure, axes = plt.subplots(figsize=(max(4.0, 0.12 * n_used + 2), 4.5))
+    _draw_cooccurrence(figure, axes, counts, title or "co-occurrence (log1p counts)")
+    return _save(figure, path)
+
+
+def plot_cooccurrences(
+    panels: dict[str, np.ndarray], path: str | Path, title: str = "co-occurrence"
+) -> Path:
+    """Co-occurrence heat maps of several methods side by side, three panels a row."""
+    n_cols = min(3, len(panels))
+    n_rows = -(-len(panels) // n_cols)
+    figure, axes = plt.subplots(n_rows, n_cols, figsize=(4.4 * n_cols, 3.8 * n_rows), squeeze=False)
+    for axis, (name, counts) in zip(axes.flat, panels.items(), strict=False):
+        _draw_cooccurrence(figure, axis, counts, name)
+    for axis in list(axes.flat)[len(panels) :]:
+        axis.set_visible(False)
+    figure.suptitle(title)
+    return _save(figure, path)
+
+
+def plot_image_grid(
+    rows: dict[str, list[np.ndarray]],
+    columns: list[str],
+    path: str | Path,
+    title: str = "",
+) -> Path:
+    """A grid of ``uint8`` RGB images: one row per name, one column per title."""
+    figure, axes = plt.subplots(
+        len(rows), len(columns), figsize=(1.6 * len(columns), 1.7 * len(rows)), squeeze=False
+    )
+    for axis_row, (name, images) in zip(axes, rows.items(), strict=True):
+        for axis, image in zip(axis_row, images, strict=True):
+            axis.imshow(image)
+            axis.set_xticks([])
+            axis.set_yticks([])
+        axis_row[0].set_ylabel(name, fontsize=8)
+    for axis, column in zip(axes[0], columns, strict=True):
+        axis.set_title(column, fontsize=8)
+    if title:
+        figure.suptitle(title, fontsize=9)
+    return _save(figure, path)
 
 
 def plot_code_map(
@@ -57,10 +105,7 @@ def plot_code_map(
     axes.set_xticks([])
     axes.set_yticks([])
     axes.set_title(title or "modal code of each cell")
-    figure.tight_layout()
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
-    return Path(path)
+    return _save(figure, path)
 
 
 def plot_visitation(
@@ -75,7 +120,4 @@ def plot_visitation(
         axis.set_yticks([])
         figure.colorbar(image, ax=axis, fraction=0.046)
     figure.suptitle(title)
-    figure.tight_layout()
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
-    return Path(path)
+    return _save(figure, path)
