@@ -3,6 +3,8 @@
 * ``acstate discover [ENV_ID]``: collect random-policy data, train AC-State, evaluate on
   a fresh held-out trajectory and write the encoder, metrics and plots;
 * ``acstate evaluate ENCODER [ENV_ID]``: score a saved encoder on new trajectories;
+* ``acstate bench TABLE``: reproduce one of the paper's tables (or ``all``) beside the
+  paper's numbers, writing Markdown, JSON and figures;
 * ``acstate demo``: make each registered env, step it and save a frame.
 """
 
@@ -39,7 +41,7 @@ def _train_config(args: argparse.Namespace):
     if args.n_codes is not None:
         bottleneck = dataclasses.replace(bottleneck, n_codes=args.n_codes)
     overrides = {"bottleneck": BottleneckConfig(**dataclasses.asdict(bottleneck))}
-    for name in ("steps", "max_k", "objective"):
+    for name in ("steps", "max_k"):
         if getattr(args, name) is not None:
             overrides[name] = getattr(args, name)
     if args.encoder is not None:
@@ -62,8 +64,11 @@ def discover(args: argparse.Namespace) -> None:
         out=out,
         eval_samples=args.eval_samples,
         progress=not args.quiet,
+        objective=args.objective,
     )
-    print(f"AC-State on {env_id} {json.dumps(report.env_kwargs)}, {args.samples} samples\n")
+    print(
+        f"{report.objective} on {env_id} {json.dumps(report.env_kwargs)}, {args.samples} samples\n"
+    )
     print(report.table())
     print(f"\nencoder, metrics.json, report.md and plots written to {out}/")
 
@@ -93,6 +98,15 @@ def evaluate(args: argparse.Namespace) -> None:
     )
     metrics, _, _, _ = score(model, mapping, test, env)
     print(json.dumps(metrics.as_dict(), indent=2))
+
+
+def bench(args: argparse.Namespace) -> None:
+    """Reproduce one of the paper's tables beside the paper's numbers."""
+    from acstate_wrapper.bench import run_tables
+
+    for result in run_tables(args.table, quick=args.quick, out=args.out, progress=not args.quiet):
+        print(result.markdown())
+    print(f"tables written to {args.out}/")
 
 
 def demo(args: argparse.Namespace) -> None:
@@ -139,7 +153,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--max-k", type=int, default=None, help="largest multi-step horizon K")
     d.add_argument("--n-codes", type=int, default=None, help="codebook size")
     d.add_argument("--encoder", default=None, help="auto, mlp, cnn or tiles")
-    d.add_argument("--objective", default=None, help="training objective (default acstate)")
+    d.add_argument(
+        "--objective",
+        default=None,
+        help="training objective: acstate (default) or a baseline such as autoencoder "
+        "(an unknown name lists them all)",
+    )
     _add_env_arguments(d)
     d.set_defaults(run=discover)
 
@@ -149,6 +168,13 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--samples", type=int, default=3000)
     _add_env_arguments(e)
     e.set_defaults(run=evaluate)
+
+    b = commands.add_parser("bench", help=bench.__doc__, description=bench.__doc__)
+    b.add_argument("table", help="a table name, or all (an unknown name lists them)")
+    b.add_argument("--quick", action="store_true", help="tiny scale, seconds (for tests)")
+    b.add_argument("--out", default="benchmarks/results", help="results folder")
+    b.add_argument("--quiet", action="store_true", help="no progress output")
+    b.set_defaults(run=bench)
 
     m = commands.add_parser("demo", help=demo.__doc__)
     m.add_argument("--steps", type=int, default=20)
