@@ -33,15 +33,15 @@ Example:
 
 from __future__ import annotations
 
-import math
 import os
 from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
 
+from acstate_wrapper.exploration import GoalSeeker
 from acstate_wrapper.latent_mdp import LatentMDP
-from acstate_wrapper.planner import Planner, sample_goal
+from acstate_wrapper.planner import Planner
 
 EXPLORATION = ("random", "goals")
 FORMAT_VERSION = 1
@@ -145,9 +145,9 @@ class TabularPlannerAgent:
             exploration: ``"random"``: uniformly random actions, encoded in batches
                 afterwards. ``"goals"``: the paper's planning policy with this fixed
                 encoder: pick a reachable goal code with probability proportional to
-                ``1 / visits`` (:func:`~acstate_wrapper.planner.sample_goal`), take one
-                uniformly random action, then plan towards the goal until it is reached
-                or its planned time runs out. It encodes every step.
+                ``1 / visits`` and plan towards it, with one uniformly random action per
+                goal (:class:`~acstate_wrapper.exploration.GoalSeeker`). It encodes
+                every step.
 
         Returns:
             The agent itself.
@@ -197,21 +197,10 @@ class TabularPlannerAgent:
         self._record(codes[sources], actions, codes[sources + 1], rewards, terminals)
 
     def _learn_goals(self, env: gym.Env, obs: Any, total_timesteps: int) -> None:
+        seeker = GoalSeeker(self.mdp, self.planner, self.rng)
         code = self._encode_one(obs)
-        goal, deadline = None, 0
         for t in range(total_timesteps):
-            if goal is None or code == goal or t >= deadline:
-                goal = sample_goal(self.mdp, code, self.rng)
-                distance = math.inf if goal is None else self.planner.distance(code, goal)
-                # time for the random action, the planned path and one detour step
-                deadline = t + 1 if math.isinf(distance) else t + 2 + math.ceil(distance)
-                action = int(self.rng.integers(self.n_actions))
-            else:
-                costs = self.planner.action_costs(code, goal)
-                if np.isfinite(costs).any():
-                    action = int(np.argmin(costs))
-                else:  # a new code, never left yet: explore from it, then pick a new goal
-                    action, goal = int(self.rng.integers(self.n_actions)), None
+            action, _ = seeker.act(t, code)
             obs, reward, terminated, truncated, _ = env.step(action)
             next_code = self._encode_one(obs)
             self._record(
@@ -223,8 +212,9 @@ class TabularPlannerAgent:
             )
             code = next_code
             if terminated or truncated:
+                seeker.close(t + 1)
                 obs, _ = env.reset()
-                code, goal = self._encode_one(obs), None
+                code = self._encode_one(obs)
 
     def _record(
         self,

@@ -28,7 +28,7 @@ import numpy as np
 
 from acstate_wrapper.bottleneck import BottleneckConfig
 from acstate_wrapper.data import collect_random
-from acstate_wrapper.discovery import HELD_OUT_SEED_OFFSET, collect_runs, fit, make_env, score
+from acstate_wrapper.discovery import HELD_OUT_SEED_OFFSET, collect_runs, make_env, score
 from acstate_wrapper.encoders import EncoderConfig
 from acstate_wrapper.metrics import (
     code_mean_observations,
@@ -37,7 +37,7 @@ from acstate_wrapper.metrics import (
 )
 from acstate_wrapper.objectives import get_objective
 from acstate_wrapper.plots import plot_cooccurrences, plot_image_grid
-from acstate_wrapper.training import TrainConfig
+from acstate_wrapper.training import TrainConfig, train
 
 DEFAULT_OUT = Path("benchmarks/results")
 
@@ -166,7 +166,7 @@ def arm_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
         spec = get_objective(name)
         config = replace(ARM_TRAIN, objective=name, steps=scale.steps, batch_size=scale.batch_size)
         start = time.perf_counter()
-        result = fit(train_traj, config, env.observation_space, progress=progress)
+        result = train(train_traj, config, env.observation_space, progress=progress)
         metrics, _, train_codes, test_codes = score(result.model, train_traj, held_out, env)
         means = code_mean_observations(train_codes, train_traj.observations, result.model.n_codes)
         recon = means[result.model.encode(fronts)].round().astype(np.uint8)

@@ -136,6 +136,15 @@ class VectorQuantizer(nn.Module):
         self.initialised.fill_(True)
 
     @torch.no_grad()
+    def reset(self) -> None:
+        """Back to passthrough: the next :meth:`initialise` starts a fresh codebook (used when
+        refitting a warm-started encoder on data with states it has not coded yet)."""
+        self.codebook.zero_()
+        self.cluster_size.zero_()
+        self.embed_sum.zero_()
+        self.initialised.fill_(False)
+
+    @torch.no_grad()
     def merge_close(self, tolerance: float) -> int:
         """Park every code within ``tolerance`` of a more used one; return how many."""
         order = torch.argsort(self.cluster_size, descending=True)
@@ -213,6 +222,10 @@ class FiniteScalarQuantizer(nn.Module):
     def initialise(self, z: torch.Tensor) -> None:
         """Switch rounding on (after the trainer's warm-up); ``z`` is not needed."""
         self.initialised.fill_(True)
+
+    def reset(self) -> None:
+        """Back to passthrough until :meth:`initialise` (see :meth:`VectorQuantizer.reset`)."""
+        self.initialised.fill_(False)
 
     def merge_close(self, tolerance: float) -> int:
         """Scalar codes sit on a fixed grid: nothing to merge."""

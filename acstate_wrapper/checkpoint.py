@@ -32,7 +32,7 @@ from acstate_wrapper.bottleneck import BottleneckConfig
 from acstate_wrapper.encoders import EncoderConfig
 from acstate_wrapper.model import ACStateModel, ModelConfig
 
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_FORMAT = 2
 WEIGHTS_FILE = "weights.safetensors"
 CONFIG_FILE = "config.json"
 

@@ -145,17 +145,47 @@ class Trajectory:
             exo_states=None if self.exo_states is None else self.exo_states[start : stop + 1],
         )
 
-    def split(self, val_fraction: float) -> tuple[Trajectory, Trajectory]:
-        """Split into an earlier training block and a later validation block.
+    def split(self, val_fraction: float, blocks: int = 1) -> tuple[Trajectory, Trajectory]:
+        """Split into training and validation parts made of separate time blocks.
 
         Random rows would leak: neighbouring steps share exogenous state, so a model
-        that memorises the trajectory would look good on them. A separate time block
-        does not.
+        that memorises the trajectory would look good on them. Separate time blocks do
+        not. With ``blocks=1`` the validation part is the last ``val_fraction`` of the
+        trajectory. With ``blocks=n`` the trajectory is cut into ``n`` equal chunks and
+        the validation part is the last ``val_fraction`` of each chunk, so that newly
+        explored regions at the end of a growing trajectory are also trained on.
+
+        One chunk gives contiguous slices; several give two trajectories over the same
+        observations (no copy) whose ``random_mask`` keeps each part's own steps and
+        whose horizons stop at the block ends, so no pair crosses between the parts.
         """
         if not 0.0 < val_fraction < 1.0:
             raise ValueError(f"val_fraction must be in (0, 1), got {val_fraction}")
-        cut = round(len(self) * (1.0 - val_fraction))
-        return self.slice(0, cut), self.slice(cut, len(self))
+        if isinstance(blocks, bool) or not isinstance(blocks, int) or blocks < 1:
+            raise ValueError(f"blocks must be an int >= 1, got {blocks!r}")
+        if blocks == 1:
+            cut = round(len(self) * (1.0 - val_fraction))
+            return self.slice(0, cut), self.slice(cut, len(self))
+        edges = np.linspace(0, len(self), blocks + 1).round().astype(np.int64)
+        cuts = (edges[:-1] + (1.0 - val_fraction) * np.diff(edges)).round().astype(np.int64)
+        boundaries = np.unique(np.concatenate([cuts, edges[1:]]))
+        steps = np.arange(len(self))
+        block_end = boundaries[np.searchsorted(boundaries, steps, side="right")]
+        horizon = np.minimum(self.horizon, block_end - steps)
+        in_val = np.searchsorted(edges, steps, side="right") - 1
+        in_val = steps >= cuts[in_val]
+        return self._masked(horizon, ~in_val), self._masked(horizon, in_val)
+
+    def _masked(self, horizon: np.ndarray, keep: np.ndarray) -> Trajectory:
+        return Trajectory(
+            observations=self.observations,
+            actions=self.actions,
+            n_actions=self.n_actions,
+            random_mask=self.random_mask & keep,
+            horizon=horizon,
+            endo_states=self.endo_states,
+            exo_states=self.exo_states,
+        )
 
     # ------------------------------------------------------------ files
     def save(self, path: str | Path) -> None:

@@ -16,7 +16,6 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import torch
 
 from acstate_wrapper.checkpoint import save_model
 from acstate_wrapper.data import Trajectory, collect_random
@@ -29,13 +28,7 @@ from acstate_wrapper.metrics import (
 from acstate_wrapper.model import ACStateModel
 from acstate_wrapper.objectives import get_objective
 from acstate_wrapper.plots import plot_code_map, plot_cooccurrence
-from acstate_wrapper.training import (
-    TrainConfig,
-    TrainResult,
-    _spread_sample,
-    model_config_for,
-    train,
-)
+from acstate_wrapper.training import TrainConfig, train
 
 HELD_OUT_SEED_OFFSET = 10_000
 
@@ -129,37 +122,6 @@ def score(
     return held_out, on_train, train_codes, test_codes
 
 
-def objective_config(config: TrainConfig, objective: str) -> TrainConfig:
-    """``config`` set to train ``objective``, its horizon capped where the objective needs
-    (the one-step inverse and forward models see ``k = 1`` only)."""
-    spec = get_objective(objective)
-    max_k = config.max_k if spec.max_k is None else min(config.max_k, spec.max_k)
-    return replace(config, objective=objective, max_k=max_k, warmup_k=min(config.warmup_k, max_k))
-
-
-def fit(
-    trajectory: Trajectory,
-    config: TrainConfig,
-    observation_space: gym.Space | None = None,
-    progress: bool = True,
-) -> TrainResult:
-    """:func:`~acstate_wrapper.training.train` for any registered objective.
-
-    Applies :func:`objective_config` and, for a baseline, starts from a fresh model with
-    the head its objective needs (decoder, forward model or projection).
-    """
-    config = objective_config(config, config.objective)
-    model = None
-    head = get_objective(config.objective).head
-    if head is not None:
-        torch.manual_seed(config.seed)
-        model = ACStateModel(
-            replace(model_config_for(trajectory, config, observation_space), head=head)
-        )
-        model.encoder.fit_statistics(_spread_sample(trajectory.split(config.val_fraction)[0]))
-    return train(trajectory, config, observation_space, progress=progress, model=model)
-
-
 def collect_runs(
     env_id: str,
     env_kwargs: dict[str, Any],
@@ -199,7 +161,8 @@ def discover(
     """
     env_kwargs = dict(env_kwargs or {})
     config = config or TrainConfig(seed=seed)
-    config = objective_config(config, objective or config.objective)  # validates early
+    config = replace(config, objective=objective or config.objective)
+    get_objective(config.objective)  # an unknown name fails before collecting
     timings: dict[str, float] = {}
     start = time.perf_counter()
     env, trajectory, held_out = collect_runs(
@@ -207,7 +170,7 @@ def discover(
     )
     timings["collect"] = time.perf_counter() - start
     start = time.perf_counter()
-    result = fit(trajectory, config, env.observation_space, progress=progress)
+    result = train(trajectory, config, env.observation_space, progress=progress)
     timings["train"] = time.perf_counter() - start
     start = time.perf_counter()
     metrics, train_metrics, train_codes, test_codes = score(result.model, trajectory, held_out, env)

@@ -1,9 +1,9 @@
 """Observation encoders: MLP, CNN and a tile-token mixer for side-by-side observations.
 
 Every encoder maps a batch of raw observations (any numeric dtype; scaled to [0, 1]
-with the observation space's bounds) to ``float32[B, out_dim]`` features that the
-bottleneck then turns into a discrete code. :func:`default_encoder_kind` picks one from
-the observation shape:
+with the observation space's bounds, then standardised per element) to
+``float32[B, out_dim]`` features that the bottleneck then turns into a discrete code.
+:func:`default_encoder_kind` picks one from the observation shape:
 
 * 1-D vectors (or anything else that is not 2-D/3-D) -> ``"mlp"``;
 * 2-D grids or 3-D images made of several square tiles side by side (width a multiple
@@ -78,8 +78,21 @@ def build_encoder(
     return builder(obs_shape, low, high, config)
 
 
+STD_FLOOR = 0.05
+"""Added to each element's standard deviation (in [0, 1] units) when standardising, so
+elements that never changed in the data stay bounded when they do."""
+
+
 class _Scaled(nn.Module):
-    """Base: converts raw observations to float in [0, 1] using the space bounds."""
+    """Base: scales raw observations to [0, 1] with the space bounds, then standardises
+    each element with statistics of the training data (:meth:`fit_statistics`).
+
+    Standardising matters: in a maze grid or frame almost every element is a constant
+    wall or floor, and the agent is one element among hundreds; scaled only to [0, 1],
+    its change is too small against the bottleneck's noise for the inverse loss to
+    find it (training sits at ``log(n_actions)``). Standardised, the rare elements
+    that move stand out. Until fitted, the mean is 0 and the spread 1.
+    """
 
     def __init__(self, obs_shape: tuple[int, ...], low: float, high: float) -> None:
         super().__init__()
@@ -87,9 +100,18 @@ class _Scaled(nn.Module):
         scale = 1.0 / (high - low) if high > low else 1.0
         self.register_buffer("low", torch.tensor(float(low)), persistent=False)
         self.register_buffer("scale", torch.tensor(float(scale)), persistent=False)
+        self.register_buffer("mean", torch.zeros(self.obs_shape))
+        self.register_buffer("inv_std", torch.ones(self.obs_shape))
+
+    @torch.no_grad()
+    def fit_statistics(self, obs: torch.Tensor) -> None:
+        """Set the per-element mean and spread from a sample of raw observations."""
+        x = (obs.float() - self.low) * self.scale
+        self.mean.copy_(x.mean(0))
+        self.inv_std.copy_(1.0 / (x.std(0, unbiased=False) + STD_FLOOR))
 
     def scaled(self, obs: torch.Tensor) -> torch.Tensor:
-        return (obs.float() - self.low) * self.scale
+        return ((obs.float() - self.low) * self.scale - self.mean) * self.inv_std
 
 
 class MLPEncoder(_Scaled):

@@ -16,7 +16,7 @@ from __future__ import annotations
 import copy
 import os
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import gymnasium as gym
 import numpy as np
@@ -57,18 +57,27 @@ class TrainConfig:
             then the codebook starts from k-means on the learned features.
         warmup_k: the largest horizon used during the warm-up, where short horizons give
             the strongest signal for finding the controlled features.
+        settle: fraction of ``steps``, from the start of quantisation, during which the
+            encoder is frozen while the inverse head adapts to the codes and to horizons
+            up to ``max_k`` (the head's first large gradients would otherwise push
+            features across code boundaries and merge states for good).
+        finetune_lr: the encoder's learning rate once quantising, as a fraction of
+            ``lr``: codes stay put while the KL and the long horizons refine them.
         merge_tolerance: codes closer than this many noise standard deviations of the
             Gaussian bottleneck are merged at every validation (they carry nothing the
             inverse model can tell apart).
         restart_until: fraction of ``steps`` during which dead codes are restarted on
             random features (0: never; restarts late in training split states).
-        val_fraction: the last fraction of the trajectory, held out for validation.
+        val_fraction: the fraction of the trajectory held out for validation.
+        val_blocks: the validation part is the last ``val_fraction`` of each of this many
+            equal time blocks (1: the end of the trajectory; see
+            :meth:`~acstate_wrapper.data.Trajectory.split`).
         eval_every: steps between validations.
         patience: validations without improvement before stopping (counted once
             quantisation is on).
         memorisation_gap: held-out minus training loss (nats) that triggers a warning.
         seed: seeds torch and the pair sampler.
-        num_threads: torch CPU threads; None uses every core up to 4.
+        num_threads: torch CPU threads; None uses :func:`default_num_threads`.
         encoder: encoder architecture.
         bottleneck: bottleneck settings.
     """
@@ -83,9 +92,12 @@ class TrainConfig:
     commitment_weight: float = 0.25
     quantize_after: float = 0.4
     warmup_k: int = 4
+    settle: float = 0.05
+    finetune_lr: float = 0.1
     merge_tolerance: float = 0.5
     restart_until: float = 0.0
     val_fraction: float = 0.2
+    val_blocks: int = 1
     eval_every: int = 100
     patience: int = 8
     memorisation_gap: float = 0.5
@@ -105,6 +117,27 @@ class TrainResult:
     memorised: bool
 
 
+def for_objective(config: TrainConfig) -> TrainConfig:
+    """``config`` with its horizons capped where its objective needs (the one-step
+    inverse and forward models see ``k = 1`` only)."""
+    spec = get_objective(config.objective)
+    max_k = config.max_k if spec.max_k is None else min(config.max_k, spec.max_k)
+    return replace(config, max_k=max_k, warmup_k=min(config.warmup_k, max_k))
+
+
+def default_num_threads() -> int:
+    """Torch CPU threads for training: ``OMP_NUM_THREADS`` if set, else every core up to 4.
+
+    Small networks gain little beyond 4 threads, and processes sharing the cores (test
+    workers, vectorised envs) each set ``OMP_NUM_THREADS=1`` so they do not
+    oversubscribe the CPU, which slows every process many times over.
+    """
+    configured = os.environ.get("OMP_NUM_THREADS", "")
+    if configured.isdigit() and int(configured) > 0:
+        return int(configured)
+    return min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1)
+
+
 def observation_bounds(
     trajectory: Trajectory, observation_space: gym.spaces.Space | None
 ) -> tuple[float, float]:
@@ -120,6 +153,7 @@ def model_config_for(
     trajectory: Trajectory, config: TrainConfig, observation_space: gym.spaces.Space | None = None
 ) -> ModelConfig:
     low, high = observation_bounds(trajectory, observation_space)
+    spec = get_objective(config.objective)
     return ModelConfig(
         obs_shape=trajectory.obs_shape,
         obs_dtype=str(trajectory.observations.dtype),
@@ -129,6 +163,7 @@ def model_config_for(
         max_k=config.max_k,
         encoder=config.encoder,
         bottleneck=config.bottleneck,
+        head=spec.head,
     )
 
 
@@ -142,6 +177,15 @@ def _batch(trajectory: Trajectory, t: np.ndarray, k: np.ndarray) -> PairBatch:
     )
 
 
+def _optimiser(model: ACStateModel, lr: float) -> torch.optim.Adam:
+    """Adam with the encoder and Gaussian bottleneck in group 0 (their rate changes once
+    quantising, see :class:`TrainConfig`) and the inverse head in group 1."""
+    encoder = [*model.encoder.parameters(), *model.gaussian.parameters()]
+    ids = {id(p) for p in encoder}
+    rest = [p for p in model.parameters() if id(p) not in ids]
+    return torch.optim.Adam([{"params": encoder}, {"params": rest}], lr=lr)
+
+
 def _warm_up_done(model: ACStateModel, step: int, config: TrainConfig) -> bool:
     """Quantise once ``quantize_after`` has passed and, for tile tokens, the selection
     gate has settled on one tile (weight above 0.9), or at the latest at half-way."""
@@ -152,11 +196,17 @@ def _warm_up_done(model: ACStateModel, step: int, config: TrainConfig) -> bool:
     return True
 
 
+def _spread_sample(trajectory: Trajectory, n_sample: int = 4096) -> torch.Tensor:
+    """Observations of (up to) ``n_sample`` evenly spaced training steps (random actions)."""
+    steps = eligible_steps(trajectory)
+    index = steps[np.linspace(0, len(steps) - 1, min(n_sample, len(steps))).astype(np.int64)]
+    return torch.from_numpy(trajectory.observations[index])
+
+
 @torch.no_grad()
-def _start_quantising(model: ACStateModel, trajectory: Trajectory, n_sample: int = 4096) -> None:
-    """Initialise the codebook from k-means on features of (up to) ``n_sample`` steps."""
-    index = np.linspace(0, len(trajectory.observations) - 1, min(n_sample, len(trajectory)))
-    obs = torch.from_numpy(trajectory.observations[index.astype(np.int64)])
+def _start_quantising(model: ACStateModel, trajectory: Trajectory) -> None:
+    """Initialise the codebook from k-means on features of evenly spaced steps."""
+    obs = _spread_sample(trajectory)
     model.eval()
     features = model.features(obs)
     model.quantizer.initialise(features)
@@ -171,7 +221,8 @@ class _Evaluator:
     ) -> None:
         rng = np.random.default_rng(seed)
         self.batch = _batch(trajectory, *sample_pairs(trajectory, n_pairs, max_k, rng))
-        self.short = _batch(trajectory, *sample_pairs(trajectory, n_pairs, warmup_k, rng))
+        short_k = min(warmup_k, max_k)
+        self.short = _batch(trajectory, *sample_pairs(trajectory, n_pairs, short_k, rng))
 
     @torch.no_grad()
     def update_gate(self, model: ACStateModel) -> None:
@@ -216,7 +267,7 @@ def train(
         progress: show a progress bar with train/validation loss and codes used.
         model: continue from this model (warm start) instead of a fresh one.
     """
-    config = config or TrainConfig()
+    config = for_objective(config or TrainConfig())
     objective = get_objective(config.objective)
     if len(trajectory) < config.max_k + 1:
         raise ValueError(
@@ -229,22 +280,23 @@ def train(
             "the trajectory's observations contain NaN or inf; clean them before training "
             "(an encoder trained on them would be garbage)"
         )
-    train_part, val_part = trajectory.split(config.val_fraction)
+    train_part, val_part = trajectory.split(config.val_fraction, config.val_blocks)
     eligible_steps(train_part)
     eligible_steps(val_part)
-    torch.set_num_threads(config.num_threads or min(4, os.cpu_count() or 1))
+    torch.set_num_threads(config.num_threads or default_num_threads())
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     if model is None:
         model = ACStateModel(model_config_for(trajectory, config, observation_space))
+        model.encoder.fit_statistics(_spread_sample(train_part))
     elif model.config.obs_shape != trajectory.obs_shape:
         raise ValueError(
             f"warm-start model expects observations {model.config.obs_shape}, the trajectory "
             f"has {trajectory.obs_shape}"
         )
     model.train()
-    optimiser = torch.optim.Adam(model.parameters(), lr=config.lr)
-    n_eval = min(2048, max(256, len(val_part)))
+    optimiser = _optimiser(model, config.lr)
+    n_eval = min(2048, max(256, len(eligible_steps(val_part))))
     val_eval = _Evaluator(val_part, config.max_k, n_eval, config.seed + 1, config.warmup_k)
     train_eval = _Evaluator(train_part, config.max_k, n_eval, config.seed + 2)
 
@@ -260,6 +312,9 @@ def train(
         if not bool(quantizer.initialised) and _warm_up_done(model, step, config):
             _start_quantising(model, train_part)
             kl_start = step
+        if bool(quantizer.initialised):
+            settled = step - kl_start > config.settle * config.steps
+            optimiser.param_groups[0]["lr"] = config.lr * config.finetune_lr * settled
         # short horizons while warming up: their inverse signal is the strongest
         max_k = config.max_k if bool(quantizer.initialised) else min(config.max_k, config.warmup_k)
         batch = _batch(train_part, *sample_pairs(train_part, config.batch_size, max_k, rng))

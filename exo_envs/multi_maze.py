@@ -212,17 +212,31 @@ class MultiMazeEnv(ExoBMDPEnv[np.ndarray]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start a new episode; ``options={"endo_state": s}`` puts the agent in state ``s``
+        (an evaluation aid: planning benchmarks start from chosen cells)."""
         super().reset(seed=seed)
         self._exo_moves, self._exo_cursor = self._exo_moves[:0], 0
         rng = self.np_random
         for i, layout in enumerate(self.layouts):
             self._states[i] = rng.integers(layout.num_states)
-        if self._start_state is not None:
+        if options and "endo_state" in options:
+            self._states[0] = self._checked_state(options["endo_state"])
+        elif self._start_state is not None:
             self._states[0] = self._start_state
         elif self._goal_state is not None:
             others = np.delete(np.arange(self.num_endo_states), self._goal_state)
             self._states[0] = rng.choice(others)
         return self._observation(), self._info()
+
+    def _checked_state(self, state: Any) -> int:
+        if isinstance(state, bool) or not isinstance(state, (int, np.integer)):
+            raise TypeError(f"options['endo_state'] must be an int state id, got {state!r}")
+        if not 0 <= state < self.num_endo_states:
+            raise ValueError(
+                f"options['endo_state']={state} is out of range: the controlled maze has "
+                f"states 0..{self.num_endo_states - 1} (see cell_of)"
+            )
+        return int(state)
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         action = self._check_action(action)

@@ -16,14 +16,13 @@ from acstate_wrapper.bottleneck import BottleneckConfig
 from acstate_wrapper.checkpoint import load_model, save_model
 from acstate_wrapper.cli import main
 from acstate_wrapper.data import Trajectory, collect_random
-from acstate_wrapper.discovery import fit
 from acstate_wrapper.metrics import (
     code_mean_observations,
     reconstruction_error,
     tabular_inverse_loss,
 )
 from acstate_wrapper.objectives import OBJECTIVES, PairBatch, augment, get_objective
-from acstate_wrapper.training import TrainConfig
+from acstate_wrapper.training import TrainConfig, train
 from exo_envs.arm import MIDDLE_ROW, NUM_CELLS, transition_table
 
 FEW_STEPS = TrainConfig(steps=200, max_k=4, batch_size=64, eval_every=50)
@@ -60,10 +59,10 @@ def test_each_objective_trains_and_its_loss_falls(maze, name):
     env, trajectory = maze
     config = dataclasses.replace(FEW_STEPS, objective=name)
     batch = _fixed_batch(trajectory, one_step=get_objective(name).max_k == 1)
-    untrained = fit(
+    untrained = train(
         trajectory, dataclasses.replace(config, steps=0), env.observation_space, progress=False
     )
-    trained = fit(trajectory, config, env.observation_space, progress=False)
+    trained = train(trajectory, config, env.observation_space, progress=False)
     assert trained.model.config.head == get_objective(name).head
     before, after = _loss(untrained.model, name, batch), _loss(trained.model, name, batch)
     assert np.isfinite(after) and after < before, (before, after)
@@ -72,7 +71,7 @@ def test_each_objective_trains_and_its_loss_falls(maze, name):
 def test_a_baseline_checkpoint_round_trips_with_its_head(tmp_path, maze):
     _, trajectory = maze
     config = dataclasses.replace(FEW_STEPS, objective="forward", steps=60)
-    result = fit(trajectory, config, progress=False)
+    result = train(trajectory, config, progress=False)
     save_model(result.model, tmp_path / "enc")
     loaded = load_model(tmp_path / "enc")
     assert loaded.config.head == "forward"
@@ -82,7 +81,7 @@ def test_a_baseline_checkpoint_round_trips_with_its_head(tmp_path, maze):
 
 def test_one_step_objectives_refuse_longer_horizons(maze):
     _, trajectory = maze
-    model = fit(trajectory, dataclasses.replace(FEW_STEPS, steps=0), progress=False).model
+    model = train(trajectory, dataclasses.replace(FEW_STEPS, steps=0), progress=False).model
     with pytest.raises(ValueError, match="max_k=1"):
         get_objective("one_step_inverse")(model, _fixed_batch(trajectory, one_step=False))
     with pytest.raises(ValueError, match="head='decoder'"):
@@ -165,7 +164,7 @@ def test_one_step_inverse_merges_the_arm_middle_row_and_ac_state_does_not():
     trajectory = _arm_walk()
     cells = np.eye(NUM_CELLS, dtype=np.float32)
     table = transition_table()
-    one_step = fit(
+    one_step = train(
         trajectory,
         TrainConfig(
             objective="one_step_inverse",
@@ -182,7 +181,7 @@ def test_one_step_inverse_merges_the_arm_middle_row_and_ac_state_does_not():
         tabular_inverse_loss(table, truth, 1), abs=1e-9
     )
     assert tabular_inverse_loss(table, one_step, 2) > tabular_inverse_loss(table, truth, 2) + 0.01
-    acstate = fit(
+    acstate = train(
         trajectory,
         TrainConfig(steps=600, max_k=4, batch_size=128, bottleneck=BottleneckConfig(n_codes=16)),
         progress=False,

@@ -97,6 +97,20 @@ def test_sample_pairs_never_cross_the_end_or_a_reset():
     assert set(np.unique(k[t == 0])) == set(range(1, 10))  # k ~ U(1, K_t)
 
 
+def test_split_into_blocks_keeps_every_pair_inside_its_part():
+    traj = Trajectory.from_arrays(np.zeros((101, 2)), np.zeros(100, dtype=np.int64), 2)
+    train_part, val_part = traj.split(0.2, blocks=4)  # chunks of 25: steps 20-24 validate
+    val_steps = [t for b in range(4) for t in range(25 * b + 20, 25 * b + 25)]
+    assert np.flatnonzero(val_part.random_mask).tolist() == val_steps
+    train_steps = sorted(set(range(100)) - set(val_steps))
+    assert np.flatnonzero(train_part.random_mask).tolist() == train_steps
+    for part, last_step_of_block in ((train_part, 20), (val_part, 25)):
+        t, k = sample_pairs(part, 5000, max_k=50, rng=np.random.default_rng(0))
+        assert (k >= 1).all()
+        assert ((t + k) <= 25 * (t // 25) + last_step_of_block).all()
+    assert np.shares_memory(train_part.observations, traj.observations)  # no copy
+
+
 def test_collect_marks_resets_and_keeps_ground_truth():
     env = gym.make("ExoEnvs/NineMazeGoal-v0", obs_type="grid", max_episode_steps=7)
     traj = collect_random(env, 30, seed=1, progress=False)

@@ -96,6 +96,22 @@ def test_reset_actions_return_to_1_1():
     assert env.unwrapped.action_names()[4:] == ["reset_0", "reset_1"]
 
 
+def test_reset_option_places_the_agent_and_rejects_bad_states():
+    env = gym.make("ExoEnvs/ResetMaze-v0", obs_type="grid")
+    unwrapped = env.unwrapped
+    for state in (0, 37, unwrapped.num_endo_states - 1):
+        obs, info = env.reset(seed=1, options={"endo_state": state})
+        assert info["endo_state"] == state
+        row, col = unwrapped.cell_of(state)
+        assert obs[row, col] == 2
+    _, info = env.reset(seed=1)
+    assert info["endo_state"] == unwrapped.endo_start_state  # the option does not stick
+    with pytest.raises(ValueError, match="out of range"):
+        env.reset(options={"endo_state": 68})
+    with pytest.raises(TypeError, match="int state id"):
+        env.reset(options={"endo_state": (1, 1)})
+
+
 def test_exogenous_agents_ignore_the_controlled_action():
     """Same seed, different actions: the exogenous agents' paths are identical."""
     paths = []
