@@ -3,6 +3,8 @@
 * ``acstate discover [ENV_ID]``: collect random-policy data, train AC-State, evaluate on
   a fresh held-out trajectory and write the encoder, metrics and plots;
 * ``acstate evaluate ENCODER [ENV_ID]``: score a saved encoder on new trajectories;
+* ``acstate explore [ENV_ID]``: explore with the planning policy (paper Algorithm 2) or
+  a random one, refitting the encoder as data grows; states explored, heat maps, metrics;
 * ``acstate bench TABLE``: reproduce one of the paper's tables (or ``all``) beside the
   paper's numbers, writing Markdown, JSON and figures;
 * ``acstate demo``: make each registered env, step it and save a frame.
@@ -18,6 +20,8 @@ from pathlib import Path
 
 DEFAULT_ENV_ID = "ExoEnvs/NineMaze-v0"
 DEFAULT_ENV_KWARGS = {"obs_type": "grid"}
+EXPLORE_ENV_ID = "ExoEnvs/ResetMaze-v0"
+EXPLORE_ENV_KWARGS = {"obs_type": "grid"}
 
 
 def _env_kwargs(args: argparse.Namespace) -> dict:
@@ -100,6 +104,28 @@ def evaluate(args: argparse.Namespace) -> None:
     print(json.dumps(metrics.as_dict(), indent=2))
 
 
+def explore(args: argparse.Namespace) -> None:
+    """Explore an environment with the planning policy (Algorithm 2) or a random one."""
+    from acstate_wrapper.exploration import ExploreConfig, explore_markdown, run_exploration
+
+    env_id = args.env_id or EXPLORE_ENV_ID
+    kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
+    if args.env_id is None:
+        kwargs = {**EXPLORE_ENV_KWARGS, **kwargs}
+    config = ExploreConfig(samples=args.samples, policy=args.policy, seed=args.seed)
+    if args.n_codes is not None:
+        bottleneck = dataclasses.replace(config.train.bottleneck, n_codes=args.n_codes)
+        config = dataclasses.replace(
+            config, train=dataclasses.replace(config.train, bottleneck=bottleneck)
+        )
+    out = Path(args.out or f"runs/explore/{env_id.split('/')[-1]}-{args.policy}")
+    report, planning = run_exploration(
+        env_id, kwargs, config, out, args.planning_trials, progress=not args.quiet
+    )
+    print(explore_markdown(report, planning, []))
+    print(f"encoder, explore.json, report.md and plots written to {out}/")
+
+
 def bench(args: argparse.Namespace) -> None:
     """Reproduce one of the paper's tables beside the paper's numbers."""
     from acstate_wrapper.bench import run_tables
@@ -168,6 +194,23 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--samples", type=int, default=3000)
     _add_env_arguments(e)
     e.set_defaults(run=evaluate)
+
+    x = commands.add_parser("explore", help=explore.__doc__, description=explore.__doc__)
+    x.add_argument(
+        "env_id",
+        nargs="?",
+        default=None,
+        help=f"Gymnasium id (default {EXPLORE_ENV_ID} with {json.dumps(EXPLORE_ENV_KWARGS)})",
+    )
+    x.add_argument("--samples", type=int, default=25_000, help="exploration steps")
+    x.add_argument("--policy", default="planner", help="planner (Algorithm 2) or random")
+    x.add_argument("--n-codes", type=int, default=None, help="codebook size")
+    x.add_argument(
+        "--planning-trials", type=int, default=0, help="random start-goal trials to run after"
+    )
+    x.add_argument("--out", default=None, help="output folder (default runs/explore/NAME)")
+    _add_env_arguments(x)
+    x.set_defaults(run=explore)
 
     b = commands.add_parser("bench", help=bench.__doc__, description=bench.__doc__)
     b.add_argument("table", help="a table name, or all (an unknown name lists them)")

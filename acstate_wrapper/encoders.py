@@ -100,18 +100,29 @@ class _Scaled(nn.Module):
         scale = 1.0 / (high - low) if high > low else 1.0
         self.register_buffer("low", torch.tensor(float(low)), persistent=False)
         self.register_buffer("scale", torch.tensor(float(scale)), persistent=False)
-        self.register_buffer("mean", torch.zeros(self.obs_shape))
-        self.register_buffer("inv_std", torch.ones(self.obs_shape))
+
+    def _statistics_for(self, input_shape: tuple[int, ...]) -> None:
+        """Create the mean and spread buffers for inputs of ``input_shape`` (per element)."""
+        self.register_buffer("mean", torch.zeros(input_shape))
+        self.register_buffer("inv_std", torch.ones(input_shape))
+
+    def scaled(self, obs: torch.Tensor) -> torch.Tensor:
+        """Raw observations as float in [0, 1]."""
+        return (obs.float() - self.low) * self.scale
+
+    def prepared(self, obs: torch.Tensor) -> torch.Tensor:
+        """What the network reads, before standardising (subclasses pool or reshape)."""
+        return self.scaled(obs)
 
     @torch.no_grad()
     def fit_statistics(self, obs: torch.Tensor) -> None:
         """Set the per-element mean and spread from a sample of raw observations."""
-        x = (obs.float() - self.low) * self.scale
+        x = self.prepared(obs)
         self.mean.copy_(x.mean(0))
         self.inv_std.copy_(1.0 / (x.std(0, unbiased=False) + STD_FLOOR))
 
-    def scaled(self, obs: torch.Tensor) -> torch.Tensor:
-        return ((obs.float() - self.low) * self.scale - self.mean) * self.inv_std
+    def standardised(self, obs: torch.Tensor) -> torch.Tensor:
+        return (self.prepared(obs) - self.mean) * self.inv_std
 
 
 class MLPEncoder(_Scaled):
@@ -120,6 +131,7 @@ class MLPEncoder(_Scaled):
     def __init__(self, obs_shape: tuple[int, ...], low: float, high: float, config: EncoderConfig):
         super().__init__(obs_shape, low, high)
         size = int(torch.tensor(obs_shape).prod())
+        self._statistics_for((size,))
         self.net = nn.Sequential(
             nn.Linear(size, config.hidden),
             nn.ReLU(),
@@ -128,8 +140,11 @@ class MLPEncoder(_Scaled):
             nn.Linear(config.hidden, config.out_dim),
         )
 
+    def prepared(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.scaled(obs).flatten(1)
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(self.scaled(obs).flatten(1))
+        return self.net(self.standardised(obs))
 
 
 class CNNEncoder(_Scaled):
@@ -149,19 +164,23 @@ class CNNEncoder(_Scaled):
             nn.Conv2d(64, 64, 3, stride=2, padding=1),
             nn.ReLU(),
         )
+        input_shape = (channels, height // self.pool, width // self.pool)
+        self._statistics_for(input_shape)
         with torch.no_grad():
-            size = self.conv(torch.zeros(1, channels, height // self.pool, width // self.pool))
+            size = self.conv(torch.zeros(1, *input_shape))
         self.head = nn.Sequential(
             nn.Linear(size.numel(), config.hidden),
             nn.ReLU(),
             nn.Linear(config.hidden, config.out_dim),
         )
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+    def prepared(self, obs: torch.Tensor) -> torch.Tensor:
+        """``[B, C, H', W']``: channels first, pooled (standardised after pooling: cheaper)."""
         x = self.scaled(obs).permute(0, 3, 1, 2)
-        if self.pool > 1:
-            x = F.avg_pool2d(x, self.pool)
-        return self.head(self.conv(x).flatten(1))
+        return F.avg_pool2d(x, self.pool) if self.pool > 1 else x
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.head(self.conv(self.standardised(obs)).flatten(1))
 
 
 class GatedResidual(nn.Module):
@@ -221,6 +240,7 @@ class TileTokenEncoder(_Scaled):
             self.pool = max(1, max(height, self.tile_width) // config.token_pool)
         token_size = (height // self.pool) * (self.tile_width // self.pool)
         token_size *= obs_shape[2] if len(obs_shape) == 3 else 1
+        self._statistics_for((self.n_tiles, token_size))
         dim = config.token_dim
         self.embed = nn.Sequential(
             nn.Linear(token_size, config.hidden), nn.GELU(), nn.Linear(config.hidden, dim)
@@ -240,21 +260,29 @@ class TileTokenEncoder(_Scaled):
         self.register_buffer("gate_logits", torch.zeros(self.n_tiles))
         self.token_mixing = config.token_mixing
 
-    def tokens(self, obs: torch.Tensor) -> torch.Tensor:
-        """``[B, n_tiles, token_size]``: each tile flattened (images pooled first)."""
+    def prepared(self, obs: torch.Tensor, only: int | None = None) -> torch.Tensor:
+        """``[B, n_tiles, token_size]``: each tile flattened (images pooled first); with
+        ``only``, ``[B, 1, token_size]`` for that tile, cut out before any float work."""
+        n_tiles = self.n_tiles
+        if only is not None:
+            obs = obs[:, :, only * self.tile_width : (only + 1) * self.tile_width]
+            n_tiles = 1
         x = self.scaled(obs)
         batch, height = x.shape[0], x.shape[1]
         if x.dim() == 3:  # grid (B, H, W)
-            x = x.reshape(batch, height, self.n_tiles, self.tile_width).permute(0, 2, 1, 3)
-            return x.reshape(batch, self.n_tiles, -1)
+            x = x.reshape(batch, height, n_tiles, self.tile_width).permute(0, 2, 1, 3)
+            return x.reshape(batch, n_tiles, -1)
         channels = x.shape[3]
-        x = x.reshape(batch, height, self.n_tiles, self.tile_width, channels)
-        x = x.permute(0, 2, 4, 1, 3).reshape(
-            batch * self.n_tiles, channels, height, self.tile_width
-        )
+        x = x.reshape(batch, height, n_tiles, self.tile_width, channels)
+        x = x.permute(0, 2, 4, 1, 3).reshape(batch * n_tiles, channels, height, self.tile_width)
         if self.pool > 1:
             x = F.avg_pool2d(x, self.pool)
-        return x.reshape(batch, self.n_tiles, -1)
+        return x.reshape(batch, n_tiles, -1)
+
+    def tokens(self, obs: torch.Tensor, only: int | None = None) -> torch.Tensor:
+        """The standardised tile tokens (see :meth:`prepared`)."""
+        index = slice(None) if only is None else slice(only, only + 1)
+        return (self.prepared(obs, only) - self.mean[index]) * self.inv_std[index]
 
     def token_weights(self) -> torch.Tensor:
         """``[n_tiles]`` softmax weights of the selection gate."""
@@ -270,9 +298,8 @@ class TileTokenEncoder(_Scaled):
         Without token mixing the tiles never interact, so encoding one tile costs a
         ``n_tiles``-th of encoding them all (the selected tile, once quantising).
         """
-        tokens = self.tokens(obs)
         if only is not None and not self.token_mixing:
-            token = self.embed(tokens[:, only : only + 1]) + self.position[only : only + 1]
+            token = self.embed(self.tokens(obs, only)) + self.position[only : only + 1]
             return self.head(self.blocks(token))[:, 0]
-        h = self.head(self.blocks(self.embed(tokens) + self.position))
+        h = self.head(self.blocks(self.embed(self.tokens(obs)) + self.position))
         return h if only is None else h[:, only]

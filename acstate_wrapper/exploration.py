@@ -26,10 +26,12 @@ here (the global NumPy and torch generators are never re-seeded while planning).
 
 from __future__ import annotations
 
+import json
 import math
 import time
 import warnings
 from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -73,8 +75,8 @@ class ExploreConfig:
     samples: int = 25_000
     policy: str = "planner"
     initial_random: int = 2_000
-    refit_every: int = 2_000
-    refit_steps: int = 1_000
+    refit_every: int = 1_000
+    refit_steps: int = 500
     eval_samples: int = 3_000
     random_step: str = "first"
     planner_samples: int = 16
@@ -86,9 +88,7 @@ class ExploreConfig:
         if self.policy not in POLICIES:
             raise ValueError(f"policy must be one of {POLICIES}, got {self.policy!r}")
         if self.random_step not in RANDOM_STEPS:
-            raise ValueError(
-                f"random_step must be one of {RANDOM_STEPS}, got {self.random_step!r}"
-            )
+            raise ValueError(f"random_step must be one of {RANDOM_STEPS}, got {self.random_step!r}")
         for name in ("samples", "initial_random", "refit_every", "refit_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -242,7 +242,9 @@ class ExploreReport:
 class _Recorder:
     """Preallocated arrays of one trajectory that grows step by step."""
 
-    def __init__(self, obs: np.ndarray, info: dict[str, Any], capacity: int) -> None:
+    def __init__(
+        self, obs: np.ndarray, info: dict[str, Any], capacity: int, n_actions: int
+    ) -> None:
         obs = np.asarray(obs)
         self.observations = np.empty((capacity + 1, *obs.shape), dtype=obs.dtype)
         self.actions = np.zeros(capacity, dtype=np.int64)
@@ -251,7 +253,7 @@ class _Recorder:
         self.endo = np.full(capacity + 1, -1, dtype=np.int64)
         self.observations[0] = obs
         self.endo[0] = info.get("endo_state", -1)
-        self.n_actions = 0
+        self.n_actions = n_actions
         self.t = 0
 
     def add(self, action: int, is_random: bool, obs: np.ndarray, info: dict[str, Any]) -> None:
@@ -294,22 +296,14 @@ def explore(
     timings = {"collect": 0.0, "train": 0.0}
     rng = np.random.default_rng(np.random.SeedSequence(config.seed).spawn(1)[0])
     obs, info = env.reset(seed=config.seed)
-    recorder = _Recorder(obs, info, config.samples + config.eval_samples)
-    recorder.n_actions = n_actions
+    recorder = _Recorder(obs, info, config.samples + config.eval_samples, n_actions)
     bar = tqdm(total=config.samples, desc=f"exploring ({config.policy})", disable=not progress)
-
-    def random_block(n: int) -> None:
-        start = time.perf_counter()
-        for _ in range(n):
-            _step(env, recorder, int(rng.integers(n_actions)), True)
-        recorder.horizon[recorder.t - n : recorder.t] = n - np.arange(n)
-        bar.update(n)
-        timings["collect"] += time.perf_counter() - start
 
     model: ACStateModel | None = None
     progress_rows: list[ExploreProgress] = []
     first = config.initial_random if config.policy == "planner" else config.samples
-    random_block(first)
+    _random_block(env, recorder, rng, first, timings)
+    bar.update(first)
     while True:
         start = time.perf_counter()
         model = _fit(recorder.trajectory(), config, env.observation_space, model)
@@ -333,8 +327,11 @@ def explore(
         else np.zeros(0, np.int64)
     )
     metrics = None
-    if config.eval_samples:
-        _seek_block(env, recorder, model, mdp, config, rng, config.eval_samples, timings)
+    if config.eval_samples:  # the held-out block follows the same policy
+        if config.policy == "planner":
+            _seek_block(env, recorder, model, mdp, config, rng, config.eval_samples, timings)
+        else:
+            _random_block(env, recorder, rng, config.eval_samples, timings)
         metrics = _held_out_metrics(model, recorder, config.samples, env)
     report = ExploreReport(
         env_id=env_id,
@@ -352,6 +349,17 @@ def explore(
         visits=visits.tolist(),
     )
     return model, mdp, recorder.trajectory(), report
+
+
+def _random_block(
+    env: gym.Env, recorder: _Recorder, rng: np.random.Generator, n: int, timings: dict
+) -> None:
+    """``n`` uniformly random steps; their horizons end with the block."""
+    start = time.perf_counter()
+    for _ in range(n):
+        _step(env, recorder, int(rng.integers(recorder.n_actions)), True)
+    recorder.horizon[recorder.t - n : recorder.t] = n - np.arange(n)
+    timings["collect"] += time.perf_counter() - start
 
 
 def _step(env: gym.Env, recorder: _Recorder, action: int, is_random: bool) -> None:
@@ -530,3 +538,124 @@ def _shortest_steps(unwrapped: Any, n_states: int) -> np.ndarray:
     source = np.repeat(np.arange(n_states), table.shape[1])
     graph = csr_array((np.ones(source.size), (source, table.ravel())), shape=(n_states,) * 2)
     return shortest_path(graph, unweighted=True)
+
+
+def visit_grid(env: gym.Env, visits: np.ndarray) -> np.ndarray:
+    """Visit counts laid out on the controlled maze (NaN for walls), for heat maps."""
+    unwrapped = env.unwrapped
+    grid = np.full(unwrapped.layouts[0].shape, np.nan)
+    for state, count in enumerate(visits):
+        grid[unwrapped.cell_of(state)] = count
+    return grid
+
+
+def run_exploration(
+    env_id: str,
+    env_kwargs: dict[str, Any] | None = None,
+    config: ExploreConfig | None = None,
+    out: str | Path | None = None,
+    planning_trials: int = 0,
+    progress: bool = True,
+) -> tuple[ExploreReport, PlanningResult | None]:
+    """The job behind ``acstate explore``: explore, compare with a random walk of the same
+    length, optionally measure planning success, and write the results to ``out``.
+
+    ``out`` receives the encoder, ``explore.json``, ``report.md``, the states explored
+    over time (``explored.png``) and, for mazes, visitation heat maps of the random and
+    the chosen policy side by side (``visitation.png``).
+    """
+    from acstate_wrapper.data import collect_random
+    from acstate_wrapper.discovery import make_env
+
+    config = config or ExploreConfig()
+    env_kwargs = dict(env_kwargs or {})
+    env = make_env(env_id, env_kwargs)
+    model, mdp, trajectory, report = explore(env, config, progress, env_id, env_kwargs)
+    planning = None
+    if planning_trials:
+        planning = planning_success(
+            env, model, mdp, trajectory, planning_trials, seed=config.seed, progress=progress
+        )
+    walk = collect_random(make_env(env_id, env_kwargs), config.samples, config.seed, progress)
+    if out is not None:
+        _write_outputs(Path(out), env, model, report, planning, walk)
+    return report, planning
+
+
+def _write_outputs(
+    out: Path,
+    env: gym.Env,
+    model: ACStateModel,
+    report: ExploreReport,
+    planning: PlanningResult | None,
+    walk: Trajectory,
+) -> None:
+    from acstate_wrapper.checkpoint import save_model
+    from acstate_wrapper.plots import plot_exploration, plot_visitation
+
+    out.mkdir(parents=True, exist_ok=True)
+    save_model(
+        model, out / "encoder", extra={"env_id": report.env_id, "env_kwargs": report.env_kwargs}
+    )
+    data = report.as_dict()
+    data["planning"] = (
+        None if planning is None else {**asdict(planning), "success_rate": planning.success_rate}
+    )
+    random_curve = _explored_curve(walk.endo_states, len(walk))
+    data["random_walk_curve"] = random_curve
+    (out / "explore.json").write_text(json.dumps(data, indent=2))
+    policy = report.config["policy"]
+    curves = {f"{policy} policy": report.explored_curve, "random walk": random_curve}
+    plot_exploration(curves, report.num_states, out / "explored.png", report.env_id)
+    figures = ["explored.png"]
+    if hasattr(env.unwrapped, "cell_of") and walk.endo_states is not None:
+        random_visits = np.bincount(walk.endo_states, minlength=report.num_states)
+        maps = {
+            "random walk": visit_grid(env, random_visits),
+            f"{policy} policy": visit_grid(env, np.asarray(report.visits)),
+        }
+        plot_visitation(maps, out / "visitation.png", f"{report.env_id}: state visitation")
+        figures.append("visitation.png")
+    (out / "report.md").write_text(explore_markdown(report, planning, random_curve, figures))
+
+
+def explore_markdown(
+    report: ExploreReport,
+    planning: PlanningResult | None,
+    random_curve: list[tuple[int, int]],
+    figures: tuple[str, ...] | list[str] = (),
+) -> str:
+    """The run's figures as Markdown: the samples table (the paper's Table 4) and metrics."""
+    m = report.metrics
+    lines = [
+        f"# AC-State exploration on `{report.env_id}` ({report.config['policy']} policy)",
+        "",
+        f"kwargs `{json.dumps(report.env_kwargs)}`, {report.config['samples']} samples, seed "
+        f"{report.config['seed']}; {sum(report.timings.values()) / 60:.1f} min "
+        f"(collect {report.timings['collect']:.0f} s, train {report.timings['train']:.0f} s).",
+        "",
+        f"**States explored: {report.states_explored}/{report.num_states}**; a random walk "
+        f"of the same length: {random_curve[-1][1] if random_curve else 'n/a'}/"
+        f"{report.num_states}.",
+        "",
+        "| samples | ground-truth states explored | learned codes used |",
+        "| --- | --- | --- |",
+        *[f"| {r.samples} | {r.states_explored} | {r.codes_used} |" for r in report.progress],
+        "",
+    ]
+    if m is not None:
+        lines += [
+            f"Held-out block ({m.steps} steps after the budget, never trained on): accuracy "
+            f"{100 * m.accuracy:.2f}%, dynamics difference error {m.dynamics_error:.2f}%, "
+            f"parsimony {m.parsimony:.3f}, {m.codes_used} codes for {m.states_explored} states.",
+            "",
+        ]
+    if planning is not None:
+        lines += [
+            f"Planning: {planning.successes}/{planning.trials} random start-goal trials reached "
+            f"the goal ({100 * planning.success_rate:.1f}%), "
+            f"{planning.mean_steps_over_shortest:.2f}x the shortest path on average.",
+            "",
+        ]
+    lines += [f"![{name}]({name})" for name in figures]
+    return "\n".join(lines) + "\n"

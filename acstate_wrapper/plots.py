@@ -121,3 +121,23 @@ def plot_visitation(
         figure.colorbar(image, ax=axis, fraction=0.046)
     figure.suptitle(title)
     return _save(figure, path)
+
+
+def plot_exploration(
+    curves: dict[str, list[tuple[int, int]]], num_states: int, path: str | Path, title: str = ""
+) -> Path:
+    """Ground-truth states explored against environment steps, one line per policy."""
+    figure, axes = plt.subplots(figsize=(5.5, 3.6))
+    for name, curve in curves.items():
+        if curve:
+            steps, states = zip(*curve, strict=True)
+            axes.plot(steps, states, label=name)
+    axes.axhline(num_states, color="grey", linestyle=":", label=f"all {num_states} states")
+    axes.set_xlabel("environment steps")
+    axes.set_ylabel("ground-truth states explored")
+    axes.set_title(title or "exploration")
+    axes.legend()
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return Path(path)

@@ -57,6 +57,10 @@ class TrainConfig:
             then the codebook starts from k-means on the learned features.
         warmup_k: the largest horizon used during the warm-up, where short horizons give
             the strongest signal for finding the controlled features.
+        short_k_fraction: once quantising, the fraction of each batch still drawn with
+            ``k <= warmup_k``. Long horizons alone barely penalise merging two
+            neighbouring states, so as the KL grows the codes of neighbours would merge;
+            short ones keep every state the actions can tell apart.
         settle: fraction of ``steps``, from the start of quantisation, during which the
             encoder is frozen while the inverse head adapts to the codes and to horizons
             up to ``max_k`` (the head's first large gradients would otherwise push
@@ -92,8 +96,9 @@ class TrainConfig:
     commitment_weight: float = 0.25
     quantize_after: float = 0.4
     warmup_k: int = 4
+    short_k_fraction: float = 0.5
     settle: float = 0.05
-    finetune_lr: float = 0.1
+    finetune_lr: float = 0.0
     merge_tolerance: float = 0.5
     restart_until: float = 0.0
     val_fraction: float = 0.2
@@ -175,6 +180,21 @@ def _batch(trajectory: Trajectory, t: np.ndarray, k: np.ndarray) -> PairBatch:
         actions=torch.from_numpy(trajectory.actions[t]),
         k=torch.from_numpy(k),
     )
+
+
+def _training_batch(
+    trajectory: Trajectory, config: TrainConfig, quantising: bool, rng: np.random.Generator
+) -> PairBatch:
+    """Pairs with ``k <= warmup_k`` while warming up (their inverse signal is the
+    strongest); once quantising, ``short_k_fraction`` of them still are, the rest reach
+    ``max_k``."""
+    short_k = min(config.max_k, config.warmup_k)
+    n_short = config.batch_size
+    if quantising:
+        n_short = round(config.batch_size * config.short_k_fraction)
+    t_short, k_short = sample_pairs(trajectory, n_short, short_k, rng)
+    t_long, k_long = sample_pairs(trajectory, config.batch_size - n_short, config.max_k, rng)
+    return _batch(trajectory, np.concatenate([t_short, t_long]), np.concatenate([k_short, k_long]))
 
 
 def _optimiser(model: ACStateModel, lr: float) -> torch.optim.Adam:
@@ -315,9 +335,7 @@ def train(
         if bool(quantizer.initialised):
             settled = step - kl_start > config.settle * config.steps
             optimiser.param_groups[0]["lr"] = config.lr * config.finetune_lr * settled
-        # short horizons while warming up: their inverse signal is the strongest
-        max_k = config.max_k if bool(quantizer.initialised) else min(config.max_k, config.warmup_k)
-        batch = _batch(train_part, *sample_pairs(train_part, config.batch_size, max_k, rng))
+        batch = _training_batch(train_part, config, bool(quantizer.initialised), rng)
         terms = objective(model, batch)
         warm = 0.0
         if bool(quantizer.initialised):

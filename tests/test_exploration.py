@@ -1,0 +1,128 @@
+"""Planned exploration (Algorithm 2): the goal-seeking policy, its training targets, and
+the end-to-end run on a small reset maze that a random walk cannot cover."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import exo_envs  # noqa: F401
+from acstate_wrapper.data import collect_random, sample_pairs
+from acstate_wrapper.exploration import ExploreConfig, GoalSeeker, explore, run_exploration
+from acstate_wrapper.latent_mdp import LatentMDP
+from acstate_wrapper.planner import Planner
+from acstate_wrapper.training import TrainConfig
+
+# a corridor that winds through the whole grid: 17 cells, 16 steps end to end, so with
+# reset actions a third of all random actions, a random walk rarely reaches the far end
+SNAKE = ["#######", "#.....#", "#####.#", "#.....#", "#.#####", "#.....#", "#######"]
+SNAKE_KWARGS = {"obs_type": "grid", "layout": SNAKE, "num_exo": 1}
+SMALL = ExploreConfig(
+    samples=4000,
+    initial_random=500,
+    refit_every=250,
+    refit_steps=150,
+    eval_samples=500,
+    train=TrainConfig(steps=400, max_k=8, batch_size=128, eval_every=50, val_blocks=5),
+)
+
+
+def chain_walk(random_step: str, steps: int = 400) -> tuple[list[bool], list[tuple[int, int]]]:
+    """GoalSeeker on a 6-state chain (action 0 left, 1 right, 2 stay) learned online."""
+    mdp = LatentMDP(6, 3)
+    rng = np.random.default_rng(0)
+    seeker = GoalSeeker(mdp, Planner(mdp, rng=rng), rng, random_step)
+    state, flags = 0, []
+    for t in range(steps):
+        action, is_random = seeker.act(t, state)
+        nxt = min(5, max(0, state + (-1, 1, 0)[action]))
+        seeker.record(state, action, nxt)
+        state = nxt
+        flags.append(is_random)
+    seeker.close(steps)
+    return flags, seeker.segments
+
+
+@pytest.mark.parametrize("random_step", ["first", "uniform"])
+def test_each_goal_seeking_trajectory_has_exactly_one_random_action(random_step):
+    flags, segments = chain_walk(random_step)
+    random_steps = np.flatnonzero(flags)
+    assert [step for step, _ in segments] == random_steps.tolist()
+    ends = np.array([end for _, end in segments])
+    assert (ends > random_steps).all()  # every random action has a horizon k >= 1
+    assert (ends[:-1] <= random_steps[1:]).all()  # trajectories do not overlap
+    assert 0.05 < np.mean(flags) < 0.6  # mostly planned steps once the chain is known
+
+
+def test_uniform_random_steps_fall_inside_trajectories():
+    _, first = chain_walk("first")
+    _, uniform = chain_walk("uniform")
+    # "first": each trajectory starts with its random action, right after the last ended
+    assert all(step == end for (step, _), (_, end) in zip(first[1:], first[:-1], strict=False))
+    assert any(step > end for (step, _), (_, end) in zip(uniform[1:], uniform[:-1], strict=False))
+
+
+def test_config_and_env_errors():
+    with pytest.raises(ValueError, match="policy must be one of"):
+        ExploreConfig(policy="greedy")
+    with pytest.raises(ValueError, match="random_step must be one of"):
+        ExploreConfig(random_step="last")
+    with pytest.raises(ValueError, match="initial_random"):
+        ExploreConfig(samples=100, initial_random=200)
+    with pytest.raises(ValueError, match="random_step must be one of"):
+        GoalSeeker(LatentMDP(2, 2), Planner(LatentMDP(2, 2)), np.random.default_rng(), "late")
+    goal_env = gym.make("ExoEnvs/NineMazeGoal-v0", obs_type="grid", max_episode_steps=5)
+    with pytest.raises(RuntimeError, match="one long trajectory"):
+        explore(goal_env, ExploreConfig(samples=50, initial_random=50), progress=False)
+
+
+@pytest.fixture(scope="module")
+def snake_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("explore")
+    report, planning = run_exploration(
+        "ExoEnvs/ResetMaze-v0", SNAKE_KWARGS, SMALL, out, planning_trials=40, progress=False
+    )
+    return out, report, planning
+
+
+def test_planned_exploration_covers_the_maze_where_a_random_walk_does_not(snake_run):
+    _, report, planning = snake_run
+    walk = collect_random(
+        gym.make("ExoEnvs/ResetMaze-v0", **SNAKE_KWARGS), SMALL.samples, seed=0, progress=False
+    )
+    assert len(np.unique(walk.endo_states)) <= 12
+    assert report.states_explored == report.num_states == 17
+    assert report.metrics.accuracy >= 0.95 and report.metrics.dynamics_error <= 5.0
+    assert planning.success_rate >= 0.9
+    assert [row.samples for row in report.progress] == list(range(500, 4001, 250))
+
+
+def test_outputs_are_written(snake_run):
+    out, report, _ = snake_run
+    for name in ("explore.json", "report.md", "explored.png", "visitation.png"):
+        assert (out / name).stat().st_size > 0
+    data = json.loads((out / "explore.json").read_text())
+    assert data["states_explored"] == report.states_explored and data["planning"]["trials"] == 40
+    assert "| samples | ground-truth states explored | learned codes used |" in (
+        out / "report.md"
+    ).read_text()
+
+
+def test_random_steps_bound_k_to_their_plan():
+    env = gym.make("ExoEnvs/ResetMaze-v0", **SNAKE_KWARGS)
+    config = ExploreConfig(
+        samples=900, initial_random=300, refit_every=600, refit_steps=50, eval_samples=0,
+        train=TrainConfig(steps=100, max_k=8, batch_size=64, eval_every=50),
+    )
+    _, _, trajectory, _ = explore(env, config, progress=False)
+    planned = trajectory.slice(300, 900)
+    random_steps = np.flatnonzero(planned.random_mask)
+    assert 0 < len(random_steps) < 0.5 * len(planned)
+    ends = random_steps + planned.horizon[random_steps]
+    assert (ends[:-1] <= random_steps[1:]).all()  # k never reaches past its own plan
+    t, k = sample_pairs(planned, 4000, max_k=50, rng=np.random.default_rng(0))
+    plan_end = dict(zip(random_steps.tolist(), ends.tolist(), strict=True))
+    assert all(step + j <= plan_end[step] for step, j in zip(t.tolist(), k.tolist(), strict=True))
