@@ -48,6 +48,45 @@ def ground_state_accuracy(mapping: np.ndarray, codes: np.ndarray, ground: np.nda
     return float(np.mean(predicted == ground))
 
 
+def exo_probe_accuracy(
+    train_codes: np.ndarray,
+    train_exo: np.ndarray,
+    test_codes: np.ndarray,
+    test_exo: np.ndarray,
+) -> float:
+    """Held-out accuracy of the best probe from discrete codes to an exogenous state.
+
+    The probe predicts each code's most frequent exogenous value on the training
+    trajectory (the Bayes-optimal classifier from a discrete code); codes unseen in
+    training count as wrong. Near chance means the codes carry no exogenous information.
+
+    Example:
+        >>> train_codes, train_exo = np.array([0, 0, 1, 1]), np.array([2, 2, 0, 1])
+        >>> exo_probe_accuracy(train_codes, train_exo, np.array([0, 1]), np.array([2, 1]))
+        0.5
+    """
+    return ground_state_accuracy(code_to_ground(train_codes, train_exo), test_codes, test_exo)
+
+
+def exo_ignoring_accuracy(probe_accuracy: float, n_exo_values: int) -> float:
+    """The paper's exogenous-noise-ignoring accuracy, ``1 - (E - c) / (1 - c)``.
+
+    ``E`` is :func:`exo_probe_accuracy` (a fraction) and ``c = 1 / n_exo_values`` the
+    chance level of uniform exogenous noise: 1 when the codes tell the exogenous state no
+    better than chance, 0 when they tell it perfectly. (The paper writes it in percent
+    with ``c = 33.33`` for three camera elevations.) A probe below chance on held-out
+    data gives slightly more than 1; the value is not clipped.
+
+    Example:
+        >>> exo_ignoring_accuracy(1 / 3, 3), exo_ignoring_accuracy(1.0, 3)
+        (1.0, 0.0)
+    """
+    if n_exo_values < 2:
+        raise ValueError(f"n_exo_values must be at least 2, got {n_exo_values}")
+    chance = 1.0 / n_exo_values
+    return 1.0 - (probe_accuracy - chance) / (1.0 - chance)
+
+
 def reverse_purity(codes: np.ndarray, ground: np.ndarray) -> float:
     """Fraction of steps whose code is their ground state's most frequent code.
 

@@ -10,6 +10,8 @@ from acstate_wrapper.metrics import (
     cooccurrence,
     dynamics_difference_error,
     evaluate_codes,
+    exo_ignoring_accuracy,
+    exo_probe_accuracy,
     ground_state_accuracy,
     reverse_purity,
     state_parsimony,
@@ -110,3 +112,26 @@ def test_one_step_inverse_cannot_tell_the_paper_merge_but_multi_step_can():
         assert tabular_inverse_loss(two_moves, merged, k) == pytest.approx(
             tabular_inverse_loss(two_moves, true, k)
         )
+
+
+def test_exo_probe_predicts_the_majority_exo_value_per_training_code():
+    train_codes = np.array([0, 0, 0, 1, 1, 2])
+    train_exo = np.array([1, 1, 2, 0, 0, 2])  # code 0 -> 1, code 1 -> 0, code 2 -> 2
+    test_codes = np.array([0, 1, 2, 2, 5])  # code 5 never seen in training: wrong
+    test_exo = np.array([1, 0, 2, 1, 0])
+    assert exo_probe_accuracy(train_codes, train_exo, test_codes, test_exo) == pytest.approx(3 / 5)
+
+
+def test_exo_ignoring_accuracy_is_one_at_chance_and_zero_when_decoded():
+    codes = np.arange(6) % 3  # codes that are the exogenous state: fully decoded
+    exo = np.arange(6) % 3
+    decoded = exo_probe_accuracy(codes, exo, codes, exo)
+    assert exo_ignoring_accuracy(decoded, 3) == pytest.approx(0.0)
+    # one code for everything: the probe guesses one value, right a third of the time
+    blind = exo_probe_accuracy(np.zeros(6, np.int64), exo, np.zeros(6, np.int64), exo)
+    assert blind == pytest.approx(1 / 3)
+    assert exo_ignoring_accuracy(blind, 3) == pytest.approx(1.0)
+    # the paper's percent form: 1 - (E - 33.33) / (100 - 33.33)
+    assert exo_ignoring_accuracy(0.6, 3) == pytest.approx(1 - (60 - 100 / 3) / (100 - 100 / 3))
+    with pytest.raises(ValueError, match="at least 2"):
+        exo_ignoring_accuracy(0.5, 1)
