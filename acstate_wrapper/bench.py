@@ -9,10 +9,14 @@ any figures) into a results folder. Adding a table is adding one entry.
   image reconstruction error, ground-state accuracy and dynamics difference error of
   AC-State and each baseline, all with the same encoder and bottleneck; with the
   co-occurrence maps and latent reconstructions of every method side by side.
+* ``housenav``: the house-navigation experiment (paper: Matterport) on a small
+  ``ExoEnvs/HouseNav-v0`` house: viewpoint accuracy, exogenous-noise-ignoring accuracy
+  (of an elevation probe on the codes), state parsimony and DDE of AC-State and the
+  paper's baselines.
 
 Example:
     >>> sorted(TABLES)
-    ['arm']
+    ['arm', 'housenav']
 """
 
 from __future__ import annotations
@@ -24,20 +28,24 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from acstate_wrapper.bottleneck import BottleneckConfig
-from acstate_wrapper.data import collect_random
+from acstate_wrapper.data import Trajectory, collect_random
 from acstate_wrapper.discovery import HELD_OUT_SEED_OFFSET, collect_runs, make_env, score
 from acstate_wrapper.encoders import EncoderConfig
 from acstate_wrapper.metrics import (
+    DiscoveryMetrics,
     code_mean_observations,
     cooccurrence,
+    exo_ignoring_accuracy,
+    exo_probe_accuracy,
     reconstruction_error,
 )
 from acstate_wrapper.objectives import get_objective
 from acstate_wrapper.plots import plot_cooccurrences, plot_image_grid
-from acstate_wrapper.training import TrainConfig, train
+from acstate_wrapper.training import TrainConfig, TrainResult, train
 
 DEFAULT_OUT = Path("benchmarks/results")
 
@@ -56,6 +64,9 @@ class TableResult:
         paper: the paper's numbers by method label (missing ones print as "-").
         notes: lines printed under the table.
         figures: file names (in the results folder) shown under the notes.
+        paper_keys: the columns shown beside a paper column; None means those the paper
+            has a number for in some row (a paper that reports a column only as a figure
+            lists it here, and every cell of its paper column prints "-").
     """
 
     name: str
@@ -66,9 +77,14 @@ class TableResult:
     paper: dict[str, dict[str, float]]
     notes: list[str] = field(default_factory=list)
     figures: list[str] = field(default_factory=list)
+    paper_keys: list[str] | None = None
 
     def markdown(self) -> str:
-        in_paper = {key for numbers in self.paper.values() for key in numbers}
+        in_paper = (
+            {key for numbers in self.paper.values() for key in numbers}
+            if self.paper_keys is None
+            else set(self.paper_keys)
+        )
         header = ["method"]
         for key, heading, _ in self.columns:
             header += (
@@ -110,6 +126,25 @@ class Table:
     run: Callable[[bool, Path, bool], TableResult]
 
 
+def train_and_score(
+    objective: str,
+    base: TrainConfig,
+    scale: Scale,
+    env: gym.Env,
+    train_traj: Trajectory,
+    held_out: Trajectory,
+    progress: bool,
+) -> tuple[TrainResult, DiscoveryMetrics, np.ndarray, np.ndarray]:
+    """Train ``objective`` with ``base`` at ``scale``'s budget; score it on ``held_out``.
+
+    Returns the training result, the held-out metrics and the codes of both runs.
+    """
+    config = replace(base, objective=objective, steps=scale.steps, batch_size=scale.batch_size)
+    result = train(train_traj, config, env.observation_space, progress=progress)
+    metrics, _, train_codes, test_codes = score(result.model, train_traj, held_out, env)
+    return result, metrics, train_codes, test_codes
+
+
 # ---------------------------------------------------------------- robot arm (Table 5)
 ARM_ENV_ID = "ExoEnvs/DistractorArmSmall-v0"
 ARM_SEED = 0
@@ -125,13 +160,21 @@ ARM_PAPER = {
 
 
 @dataclass(frozen=True)
-class ArmScale:
-    """Samples and training budget of the arm table (full: the paper's 14,000 samples)."""
+class Scale:
+    """Samples and training budget of a table: training and held-out steps, gradient
+    steps at most and pairs per step."""
 
     samples: int
     eval_samples: int
     steps: int
     batch_size: int = 128
+
+
+@dataclass(frozen=True)
+class ArmScale(Scale):
+    """The arm table's scale (full: the paper's 14,000 samples), with the held-out
+    steps drawn through both cameras for the reconstruction figure."""
+
     figure_steps: int = 12
 
 
@@ -164,10 +207,10 @@ def arm_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
     rows, panels, pictures = [], {}, {}
     for name in ARM_METHODS:
         spec = get_objective(name)
-        config = replace(ARM_TRAIN, objective=name, steps=scale.steps, batch_size=scale.batch_size)
         start = time.perf_counter()
-        result = train(train_traj, config, env.observation_space, progress=progress)
-        metrics, _, train_codes, test_codes = score(result.model, train_traj, held_out, env)
+        result, metrics, train_codes, test_codes = train_and_score(
+            name, ARM_TRAIN, scale, env, train_traj, held_out, progress
+        )
         means = code_mean_observations(train_codes, train_traj.observations, result.model.n_codes)
         recon = means[result.model.encode(fronts)].round().astype(np.uint8)
         pictures[spec.label] = [fronts[0], tops[0], recon[0], fronts[1], tops[1], recon[1]]
@@ -223,8 +266,104 @@ def arm_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
     )
 
 
+# ---------------------------------------------------------------- house navigation
+HOUSE_ENV_ID = "ExoEnvs/HouseNav-v0"
+HOUSE_KWARGS = {"num_rooms": 2, "house_seed": 0, "view_size": 8}
+"""A small house: two rooms and a corridor, 9 viewpoints, 12 views of 8x8 pixels."""
+HOUSE_SEED = 0
+HOUSE_METHODS = ("autoencoder", "forward", "simclr", "acstate")
+"""The paper's Matterport baselines (auto-encoder, generative, SimCLR) and AC-State."""
+HOUSE_PAPER_KEYS = ["accuracy", "exo_ignoring", "parsimony"]
+"""The paper shows these three for Matterport only as a bar chart (no numbers in the text)."""
+HOUSE_FULL = Scale(samples=20_000, eval_samples=3_000, steps=1500, batch_size=64)
+HOUSE_QUICK = Scale(samples=300, eval_samples=200, steps=20, batch_size=32)
+HOUSE_TRAIN = TrainConfig(
+    max_k=6,
+    kl_weight=1e-2,
+    finetune_lr=1.0,
+    encoder=EncoderConfig(hidden=128),
+    bottleneck=BottleneckConfig(n_codes=32),
+)
+"""Shared by every method. The elevation changes more pixels than a move does, so the
+warm-up's k-means splits each viewpoint by elevation; the encoder keeps learning once
+quantising (``finetune_lr=1``) so the KL can pull those codes together until they merge."""
+
+
+def house_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
+    """House navigation (the paper's Matterport experiment): viewpoint accuracy,
+    exogenous-noise-ignoring accuracy, state parsimony and DDE of each method."""
+    scale = HOUSE_QUICK if quick else HOUSE_FULL
+    env, train_traj, held_out = collect_runs(
+        HOUSE_ENV_ID, HOUSE_KWARGS, scale.samples, scale.eval_samples, HOUSE_SEED, progress
+    )
+    assert train_traj.exo_states is not None and held_out.exo_states is not None
+    n_elevations = len(np.unique(train_traj.exo_states))
+    rows = []
+    for name in HOUSE_METHODS:
+        start = time.perf_counter()
+        _, metrics, train_codes, test_codes = train_and_score(
+            name, HOUSE_TRAIN, scale, env, train_traj, held_out, progress
+        )
+        probe = exo_probe_accuracy(
+            train_codes, train_traj.exo_states, test_codes, held_out.exo_states
+        )
+        rows.append(
+            {
+                "method": get_objective(name).label,
+                "objective": name,
+                "accuracy": 100 * metrics.accuracy,
+                "exo_ignoring": 100 * exo_ignoring_accuracy(probe, n_elevations),
+                "parsimony": metrics.parsimony,
+                "dde": metrics.dynamics_error,
+                "exo_probe": 100 * probe,
+                "codes_used": metrics.codes_used,
+                "minutes": (time.perf_counter() - start) / 60,
+            }
+        )
+        if progress:
+            print(f"housenav {name}: {rows[-1]}", flush=True)
+    return TableResult(
+        name="housenav",
+        title="House navigation with exogenous camera elevation (paper: Matterport)",
+        command="acstate bench housenav" + (" --quick" if quick else ""),
+        columns=[
+            ("accuracy", "viewpoint accuracy %", ".2f"),
+            ("exo_ignoring", "exo-noise-ignoring accuracy %", ".2f"),
+            ("parsimony", "state parsimony", ".3f"),
+            ("dde", "DDE %", ".2f"),
+            ("exo_probe", "elevation probe accuracy %", ".2f"),
+            ("codes_used", "codes used", "d"),
+        ],
+        rows=rows,
+        paper={},
+        paper_keys=HOUSE_PAPER_KEYS,
+        notes=[
+            f"`{HOUSE_ENV_ID}` with `{json.dumps(HOUSE_KWARGS)}` "
+            f"({env.unwrapped.num_endo_states} viewpoints, {n_elevations} camera elevations "
+            f"redrawn every step), {scale.samples} random-policy samples, seed {HOUSE_SEED}, "
+            f"at most {scale.steps} gradient steps per method; metrics on a fresh held-out "
+            f"trajectory of {scale.eval_samples} steps.",
+            "Every method shares the MLP encoder, Gaussian bottleneck and 32-code VQ; only "
+            "the objective differs. Viewpoint accuracy maps each code to its most frequent "
+            "viewpoint on the training run; the elevation probe maps each code to its most "
+            "frequent elevation there, and exo-noise-ignoring accuracy is the paper's "
+            "1 - (E - 33.33) / (100 - 33.33) of its held-out accuracy E (100: the codes "
+            "tell the elevation no better than chance; slightly above 100 when the probe "
+            "is below chance).",
+            "The paper reports its Matterport results (20,000 samples of a real house, ViT "
+            "encoders) only as a bar chart: AC-State highest on viewpoint accuracy, "
+            "exo-noise-ignoring accuracy and state parsimony, the baselines capturing the "
+            'viewpoint and the elevation both. No numbers are given, hence "-".',
+        ],
+    )
+
+
 TABLES: dict[str, Table] = {
     "arm": Table("robot arm: reconstruction error, accuracy, DDE per method", arm_table),
+    "housenav": Table(
+        "house navigation: viewpoint and exo-noise-ignoring accuracy, parsimony, DDE",
+        house_table,
+    ),
 }
 """Registered tables by name; ``acstate bench all`` runs every one."""
 

@@ -1,0 +1,52 @@
+"""AC-State on a small house (issue 8): the viewpoint kept, the camera elevation dropped."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+
+from acstate_wrapper.bench import (
+    HOUSE_ENV_ID,
+    HOUSE_KWARGS,
+    HOUSE_SEED,
+    HOUSE_TRAIN,
+    TABLES,
+)
+from acstate_wrapper.cli import main
+from acstate_wrapper.discovery import collect_runs, score
+from acstate_wrapper.metrics import exo_ignoring_accuracy, exo_probe_accuracy
+from acstate_wrapper.training import train
+from exo_envs.house import NUM_ELEVATIONS
+
+
+def test_acstate_finds_the_viewpoint_and_ignores_the_elevation():
+    """9 viewpoints, 3 elevations: 2,000 random steps, held out on a fresh seed."""
+    env, train_traj, held_out = collect_runs(
+        HOUSE_ENV_ID, HOUSE_KWARGS, 2000, 1000, HOUSE_SEED, progress=False
+    )
+    config = replace(HOUSE_TRAIN, steps=1500, batch_size=64)
+    result = train(train_traj, config, env.observation_space, progress=False)
+    metrics, _, train_codes, test_codes = score(result.model, train_traj, held_out, env)
+    probe = exo_probe_accuracy(train_codes, train_traj.exo_states, test_codes, held_out.exo_states)
+    assert metrics.accuracy >= 0.95, metrics
+    assert exo_ignoring_accuracy(probe, NUM_ELEVATIONS) >= 0.90, (probe, metrics)
+
+
+def test_bench_housenav_quick_fills_every_column(tmp_path):
+    main(["bench", "housenav", "--quick", "--quiet", "--out", str(tmp_path)])
+    result = json.loads((tmp_path / "bench_housenav.json").read_text())
+    assert [row["objective"] for row in result["rows"]] == [
+        "autoencoder",
+        "forward",
+        "simclr",
+        "acstate",
+    ]
+    for row in result["rows"]:
+        for key, _, _ in result["columns"]:
+            assert np.isfinite(row[key]), (row, key)
+    table = (tmp_path / "bench_housenav.md").read_text()
+    assert "| AC-State |" in table and "nan" not in table
+    assert "viewpoint accuracy % (paper)" in table
+    assert "housenav" in TABLES
