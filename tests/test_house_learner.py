@@ -3,32 +3,34 @@
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 
 import numpy as np
 
 from acstate_wrapper.bench import (
     HOUSE_ENV_ID,
+    HOUSE_FULL,
     HOUSE_KWARGS,
     HOUSE_SEED,
     HOUSE_TRAIN,
     TABLES,
+    train_and_score,
 )
 from acstate_wrapper.cli import main
-from acstate_wrapper.discovery import collect_runs, score
+from acstate_wrapper.discovery import collect_runs
 from acstate_wrapper.metrics import exo_ignoring_accuracy, exo_probe_accuracy
-from acstate_wrapper.training import train
 from exo_envs.house import NUM_ELEVATIONS
 
 
 def test_acstate_finds_the_viewpoint_and_ignores_the_elevation():
-    """9 viewpoints, 3 elevations: 2,000 random steps, held out on a fresh seed."""
+    """The housenav table's AC-State row: 9 viewpoints, 3 elevations, 2,000 random steps,
+    scored on a fresh held-out run."""
+    scale = HOUSE_FULL
     env, train_traj, held_out = collect_runs(
-        HOUSE_ENV_ID, HOUSE_KWARGS, 2000, 1000, HOUSE_SEED, progress=False
+        HOUSE_ENV_ID, HOUSE_KWARGS, scale.samples, scale.eval_samples, HOUSE_SEED, False
     )
-    config = replace(HOUSE_TRAIN, steps=1500, batch_size=64)
-    result = train(train_traj, config, env.observation_space, progress=False)
-    metrics, _, train_codes, test_codes = score(result.model, train_traj, held_out, env)
+    _, metrics, train_codes, test_codes = train_and_score(
+        "acstate", HOUSE_TRAIN, scale, env, train_traj, held_out, progress=False
+    )
     probe = exo_probe_accuracy(train_codes, train_traj.exo_states, test_codes, held_out.exo_states)
     assert metrics.accuracy >= 0.95, metrics
     assert exo_ignoring_accuracy(probe, NUM_ELEVATIONS) >= 0.90, (probe, metrics)
