@@ -59,6 +59,9 @@ class ExploreConfig:
             for comparison; fitted once, at the end).
         initial_random: uniformly random steps before the first fit.
         refit_every: goal-seeking steps between refits of the encoder.
+        max_refit_every: the longest interval between refits: the interval doubles
+            after each refit that found no new code, and returns to ``refit_every``
+            when one does.
         refit_steps: gradient steps of each warm-started refit (the first fit uses
             ``train.steps``).
         eval_samples: held-out steps collected after the budget with the final encoder.
@@ -76,6 +79,7 @@ class ExploreConfig:
     policy: str = "planner"
     initial_random: int = 2_000
     refit_every: int = 1_000
+    max_refit_every: int = 8_000
     refit_steps: int = 500
     eval_samples: int = 3_000
     random_step: str = "first"
@@ -304,6 +308,7 @@ def explore(
     first = config.initial_random if config.policy == "planner" else config.samples
     _random_block(env, recorder, rng, first, timings)
     bar.update(first)
+    interval = config.refit_every
     while True:
         start = time.perf_counter()
         model = _fit(recorder.trajectory(), config, env.observation_space, model)
@@ -315,7 +320,8 @@ def explore(
         bar.set_postfix(states=progress_rows[-1].states_explored, codes=len(mdp.seen_codes()))
         if recorder.t >= config.samples:
             break
-        block = min(config.refit_every, config.samples - recorder.t)
+        interval = _next_interval(interval, progress_rows, config)
+        block = min(interval, config.samples - recorder.t)
         _seek_block(env, recorder, model, mdp, config, rng, block, timings)
         bar.update(block)
     bar.close()
@@ -349,6 +355,15 @@ def explore(
         visits=visits.tolist(),
     )
     return model, mdp, recorder.trajectory(), report
+
+
+def _next_interval(interval: int, rows: list[ExploreProgress], config: ExploreConfig) -> int:
+    """Steps until the next refit: ``refit_every`` while refits find new codes; doubled
+    (up to ``max_refit_every``) after each refit that found none, since refitting a
+    model that has stopped changing only costs time."""
+    if len(rows) > 1 and rows[-1].codes_used <= rows[-2].codes_used:
+        return min(2 * interval, config.max_refit_every)
+    return config.refit_every
 
 
 def _random_block(

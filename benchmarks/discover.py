@@ -15,9 +15,24 @@ import argparse
 import json
 from pathlib import Path
 
+from acstate_wrapper.bottleneck import BottleneckConfig
 from acstate_wrapper.discovery import discover
+from acstate_wrapper.encoders import EncoderConfig
+from acstate_wrapper.training import TrainConfig
 
 RESULTS = Path(__file__).parent / "results"
+
+# The arm: diameter 4 (max_k 5), 9 states (32 codes), 32x32 CNN input and 1,200 steps
+# of 128 pairs keep its 14,000 frames CPU-fast (the settings of `acstate bench arm`).
+TRAIN_CONFIGS = {
+    "arm-64": TrainConfig(
+        max_k=5,
+        steps=1200,
+        batch_size=128,
+        encoder=EncoderConfig(cnn_input=32),
+        bottleneck=BottleneckConfig(n_codes=32),
+    )
+}
 
 # name: (env id, kwargs, samples, targets: accuracy %, DDE %, parsimony, minutes)
 CONFIGS: dict[str, tuple[str, dict, int, tuple[float, float, float, float]]] = {
@@ -36,7 +51,9 @@ CONFIGS: dict[str, tuple[str, dict, int, tuple[float, float, float, float]]] = {
 def run(name: str, samples: int | None = None) -> dict:
     env_id, kwargs, default_samples, targets = CONFIGS[name]
     samples = samples or default_samples
-    _, report = discover(env_id, samples=samples, env_kwargs=kwargs, progress=False)
+    _, report = discover(
+        env_id, samples=samples, env_kwargs=kwargs, config=TRAIN_CONFIGS.get(name), progress=False
+    )
     m = report.metrics
     minutes = sum(report.timings.values()) / 60
     accuracy_target, dde_target, parsimony_target, minutes_target = targets

@@ -11,7 +11,14 @@ import pytest
 
 import exo_envs  # noqa: F401
 from acstate_wrapper.data import collect_random, sample_pairs
-from acstate_wrapper.exploration import ExploreConfig, GoalSeeker, explore, run_exploration
+from acstate_wrapper.exploration import (
+    ExploreConfig,
+    ExploreProgress,
+    GoalSeeker,
+    _next_interval,
+    explore,
+    run_exploration,
+)
 from acstate_wrapper.latent_mdp import LatentMDP
 from acstate_wrapper.planner import Planner
 from acstate_wrapper.training import TrainConfig
@@ -65,6 +72,17 @@ def test_uniform_random_steps_fall_inside_trajectories():
     assert any(step > end for (step, _), (_, end) in zip(uniform[1:], uniform[:-1], strict=False))
 
 
+def test_refits_grow_apart_while_they_find_no_new_code():
+    config = ExploreConfig(refit_every=1000, max_refit_every=3000)
+    rows = [ExploreProgress(2000, 20, 18), ExploreProgress(3000, 25, 24)]
+    assert _next_interval(1000, rows, config) == 1000  # codes grew: keep the pace
+    rows.append(ExploreProgress(4000, 25, 24))
+    assert _next_interval(1000, rows, config) == 2000
+    assert _next_interval(2000, rows, config) == 3000  # capped
+    rows.append(ExploreProgress(7000, 30, 29))
+    assert _next_interval(3000, rows, config) == 1000
+
+
 def test_config_and_env_errors():
     with pytest.raises(ValueError, match="policy must be one of"):
         ExploreConfig(policy="greedy")
@@ -97,7 +115,8 @@ def test_planned_exploration_covers_the_maze_where_a_random_walk_does_not(snake_
     assert report.states_explored == report.num_states == 17
     assert report.metrics.accuracy >= 0.95 and report.metrics.dynamics_error <= 5.0
     assert planning.success_rate >= 0.9
-    assert [row.samples for row in report.progress] == list(range(500, 4001, 250))
+    samples = [row.samples for row in report.progress]
+    assert samples[0] == 500 and samples[-1] == 4000 and np.all(np.diff(samples) >= 250)
 
 
 def test_outputs_are_written(snake_run):
