@@ -60,6 +60,7 @@ __all__ = [
     "ACStateFeaturesExtractor",
     "ACStateObservation",
     "ACStateVectorObservation",
+    "CodeMemo",
     "VecACStateObservation",
     "check_observation_space",
     "pretrain_encoder",
@@ -272,6 +273,7 @@ class ACStateObservation(
         gym.utils.RecordConstructorArgs.__init__(self, checkpoint=checkpoint, one_hot=one_hot)
         gym.ObservationWrapper.__init__(self, env)
         self.model = _load(checkpoint)
+        self.memo = CodeMemo(self.model)
         check_observation_space(env.observation_space, self.model, checkpoint, "ACStateObservation")
         self.checkpoint = checkpoint
         self.one_hot = one_hot
@@ -279,33 +281,67 @@ class ACStateObservation(
 
     def observation(self, observation: np.ndarray) -> int | np.ndarray:
         """The code of one observation: a Python ``int``, or its one-hot vector."""
-        encoded = _encode_batch(self.model, np.asarray(observation)[None], self.one_hot)[0]
+        encoded = _encode_batch(self.memo, np.asarray(observation)[None], self.one_hot)[0]
         return encoded if self.one_hot else int(encoded)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        del state["model"]  # rebuilt from the checkpoint: small pickles, no torch pickle
+        del state["model"], state["memo"]  # rebuilt from the checkpoint: no torch pickle
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self.model = _load(self.checkpoint)
+        self.memo = CodeMemo(self.model)
 
 
 # ---------------------------------------------------------------- vectorised wrappers
-def _encode_batch(model: ACStateModel, observations: np.ndarray, one_hot: bool) -> np.ndarray:
-    """Codes (or one-hot rows) of a batch in one forward pass.
+class CodeMemo:
+    """Codes of a frozen encoder, remembered by the part of the observation they depend on.
+
+    A tile-token encoder's code depends only on its selected tile, which takes a few
+    dozen distinct values in a maze however the other tiles move, so after warm-up
+    almost every observation is a dictionary lookup instead of a forward pass (on small
+    observations a forward pass costs several times the env step). Other encoders are
+    keyed by the whole observation. At most ``max_entries`` are kept (then it starts
+    afresh), so memory stays bounded when keys rarely repeat.
+    """
+
+    def __init__(self, model: ACStateModel, max_entries: int = 65_536) -> None:
+        self.model, self.max_entries = model, max_entries
+        self.codes: dict[bytes, int] = {}
+        encoder = model.encoder
+        self.tile: slice | None = None
+        if model.tokenised and not encoder.token_mixing:
+            start = encoder.selected_token() * encoder.tile_width
+            self.tile = slice(start, start + encoder.tile_width)
+
+    def encode(self, observations: np.ndarray) -> np.ndarray:
+        """``int64[B]`` codes of a batch; only observations not seen before are encoded."""
+        keyed = observations if self.tile is None else observations[:, :, self.tile]
+        keys = [row.tobytes() for row in keyed]
+        missing = [i for i, key in enumerate(keys) if key not in self.codes]
+        if len(self.codes) + len(missing) > self.max_entries:
+            self.codes.clear()
+            missing = list(range(len(keys)))
+        if missing:
+            with torch.inference_mode():
+                batch = torch.from_numpy(np.ascontiguousarray(observations[missing]))
+                found = self.model.forward_encode(batch).quantized.codes.tolist()
+            self.codes.update((keys[i], code) for i, code in zip(missing, found, strict=True))
+        return np.fromiter((self.codes[key] for key in keys), np.int64, len(keys))
+
+
+def _encode_batch(memo: CodeMemo, observations: np.ndarray, one_hot: bool) -> np.ndarray:
+    """Codes (or one-hot rows) of a batch; unseen observations in one forward pass.
 
     The wrappers' encoders stay frozen in eval mode and their observation space was
     checked at construction, so this skips :meth:`ACStateModel.encode`'s per-call mode
-    switching and checks (a third of the cost on small observations).
+    switching and checks.
     """
-    with torch.inference_mode():
-        batch = torch.from_numpy(np.ascontiguousarray(observations))
-        codes = model.forward_encode(batch).quantized.codes
-    codes = codes.numpy().astype(np.int64)
+    codes = memo.encode(np.asarray(observations))
     if one_hot:
-        return np.eye(model.n_codes, dtype=np.float32)[codes]
+        return np.eye(memo.model.n_codes, dtype=np.float32)[codes]
     return codes
 
 
@@ -336,6 +372,7 @@ class VecACStateObservation(VecEnvWrapper):
     def __init__(self, venv: VecEnv, checkpoint: PathLike, one_hot: bool = False) -> None:
         self.checkpoint = os.fspath(checkpoint)
         self.model = _load(self.checkpoint)
+        self.memo = CodeMemo(self.model)
         check_observation_space(
             venv.observation_space, self.model, self.checkpoint, "VecACStateObservation"
         )
@@ -343,7 +380,7 @@ class VecACStateObservation(VecEnvWrapper):
         super().__init__(venv, observation_space=_code_space(self.model.n_codes, one_hot))
 
     def reset(self) -> VecEnvObs:
-        return _encode_batch(self.model, self.venv.reset(), self.one_hot)
+        return _encode_batch(self.memo, self.venv.reset(), self.one_hot)
 
     def step_wait(self) -> VecEnvStepReturn:
         observations, rewards, dones, infos = self.venv.step_wait()
@@ -352,7 +389,7 @@ class VecACStateObservation(VecEnvWrapper):
         if finished:
             terminal = np.stack([infos[i]["terminal_observation"] for i in finished])
             batch = np.concatenate([batch, terminal])
-        encoded = _encode_batch(self.model, batch, self.one_hot)
+        encoded = _encode_batch(self.memo, batch, self.one_hot)
         for row, i in enumerate(finished, start=self.num_envs):
             infos[i]["terminal_observation"] = encoded[row] if self.one_hot else int(encoded[row])
         return encoded[: self.num_envs], rewards, dones, infos
@@ -383,6 +420,7 @@ class ACStateVectorObservation(VectorObservationWrapper, gym.utils.RecordConstru
         gym.utils.RecordConstructorArgs.__init__(self, checkpoint=checkpoint, one_hot=one_hot)
         VectorObservationWrapper.__init__(self, env)
         self.model = _load(checkpoint)
+        self.memo = CodeMemo(self.model)
         check_observation_space(
             env.single_observation_space, self.model, checkpoint, "ACStateVectorObservation"
         )
@@ -395,7 +433,7 @@ class ACStateVectorObservation(VectorObservationWrapper, gym.utils.RecordConstru
 
     def observations(self, observations: np.ndarray) -> np.ndarray:
         """``int64[num_envs]`` codes, or ``float32[num_envs, n_codes]`` one-hot."""
-        return _encode_batch(self.model, observations, self.one_hot)
+        return _encode_batch(self.memo, observations, self.one_hot)
 
 
 # ---------------------------------------------------------------- SB3 features extractor

@@ -26,6 +26,7 @@ from acstate_wrapper.wrappers import (
     ACStateFeaturesExtractor,
     ACStateObservation,
     ACStateVectorObservation,
+    CodeMemo,
     VecACStateObservation,
     pretrain_encoder,
 )
@@ -266,6 +267,23 @@ def test_vec_wrapper_encodes_batch_and_terminal_observations(checkpoint):
                 assert type(code) is int
                 assert code == int(encode(raw_info["terminal_observation"][None])[0])
     assert terminal_seen == 3
+
+
+def test_code_memo_matches_the_encoder_and_stays_bounded(checkpoint):
+    from acstate_wrapper.checkpoint import load_model
+
+    model = load_model(checkpoint)
+    trajectory_env = make()
+    observations = [trajectory_env.reset(seed=0)[0]]
+    for action in np.random.default_rng(0).integers(4, size=300):
+        observations.append(trajectory_env.step(int(action))[0])
+    observations = np.stack(observations)
+    memo = CodeMemo(model, max_entries=20)
+    assert memo.tile is not None  # keyed by the selected tile only
+    for start in range(0, len(observations), 50):
+        batch = observations[start : start + 50]
+        np.testing.assert_array_equal(memo.encode(batch), model.encode(batch))
+        assert len(memo.codes) <= 20
 
 
 def test_gymnasium_vector_wrapper(checkpoint):
