@@ -106,7 +106,7 @@ def evaluate(args: argparse.Namespace) -> None:
 
 def explore(args: argparse.Namespace) -> None:
     """Explore an environment with the planning policy (Algorithm 2) or a random one."""
-    from acstate_wrapper.exploration import ExploreConfig, explore_markdown, run_exploration
+    from acstate_wrapper.exploration import ExploreConfig, run_exploration
 
     env_id = args.env_id or EXPLORE_ENV_ID
     kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
@@ -119,10 +119,8 @@ def explore(args: argparse.Namespace) -> None:
             config, train=dataclasses.replace(config.train, bottleneck=bottleneck)
         )
     out = Path(args.out or f"runs/explore/{env_id.split('/')[-1]}-{args.policy}")
-    report, planning = run_exploration(
-        env_id, kwargs, config, out, args.planning_trials, progress=not args.quiet
-    )
-    print(explore_markdown(report, planning, []))
+    run_exploration(env_id, kwargs, config, out, args.planning_trials, progress=not args.quiet)
+    print((out / "report.md").read_text())
     print(f"encoder, explore.json, report.md and plots written to {out}/")
 
 

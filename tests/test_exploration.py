@@ -145,3 +145,12 @@ def test_random_steps_bound_k_to_their_plan():
     t, k = sample_pairs(planned, 4000, max_k=50, rng=np.random.default_rng(0))
     plan_end = dict(zip(random_steps.tolist(), ends.tolist(), strict=True))
     assert all(step + j <= plan_end[step] for step, j in zip(t.tolist(), k.tolist(), strict=True))
+
+
+def test_cli_explore_names_bad_arguments():
+    from acstate_wrapper.cli import main
+
+    with pytest.raises(SystemExit, match="policy must be one of"):
+        main(["explore", "--policy", "greedy", "--quiet"])
+    with pytest.raises(SystemExit, match="initial_random"):
+        main(["explore", "--samples", "100", "--quiet"])
