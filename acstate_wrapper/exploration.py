@@ -40,8 +40,13 @@ from tqdm.auto import tqdm
 
 from acstate_wrapper.data import Trajectory
 from acstate_wrapper.latent_mdp import LatentMDP
-from acstate_wrapper.metrics import DiscoveryMetrics, code_to_ground, evaluate_codes
-from acstate_wrapper.model import ACStateModel
+from acstate_wrapper.metrics import (
+    DiscoveryMetrics,
+    code_to_ground,
+    cooccurrence,
+    evaluate_codes,
+)
+from acstate_wrapper.model import ACStateModel, CodeMemo
 from acstate_wrapper.planner import Planner, sample_goal
 from acstate_wrapper.training import MemorisationWarning, TrainConfig, train
 
@@ -427,12 +432,13 @@ def _seek_block(
     start = time.perf_counter()
     planner = Planner(mdp, n_samples=config.planner_samples, min_prob=config.min_prob, rng=rng)
     seeker = GoalSeeker(mdp, planner, rng, config.random_step)
+    memo = CodeMemo(model.eval())  # frozen until the next refit: codes repeat
     first = recorder.t
-    code = int(model.encode(recorder.observations[first : first + 1])[0])
+    code = int(memo.encode(recorder.observations[first : first + 1])[0])
     for t in range(first, first + n):
         action, is_random = seeker.act(t, code)
         _step(env, recorder, action, is_random)
-        next_code = int(model.encode(recorder.observations[t + 1 : t + 2])[0])
+        next_code = int(memo.encode(recorder.observations[t + 1 : t + 2])[0])
         seeker.record(code, action, next_code)
         code = next_code
     seeker.close(first + n)
@@ -517,11 +523,9 @@ def planning_success(
     n_states = _num_states(env)
     codes = model.encode(trajectory.observations)
     mapping = code_to_ground(codes, trajectory.endo_states)
-    goal_code = np.full(n_states, -1)
-    for state in range(n_states):
-        seen = codes[trajectory.endo_states == state]
-        if seen.size:
-            goal_code[state] = np.bincount(seen).argmax()
+    counts = cooccurrence(trajectory.endo_states, codes, n_states, model.n_codes)
+    goal_code = np.where(counts.sum(axis=1) > 0, counts.argmax(axis=1), -1)
+    memo = CodeMemo(model.eval())
     shortest = _shortest_steps(unwrapped, n_states)
     rng = np.random.default_rng(seed)
     planner = Planner(mdp, rng=rng)
@@ -531,7 +535,7 @@ def planning_success(
         obs, info = env.reset(seed=seed + trial, options={"endo_state": int(start)})
         target = int(goal_code[goal])
         for step in range(1, max_steps + 1):
-            code = int(model.encode(np.asarray(obs)[None])[0])
+            code = int(memo.encode(np.asarray(obs)[None])[0])
             known = target >= 0 and code != target and mapping[target] >= 0
             costs = planner.action_costs(code, target) if known else np.full(1, np.inf)
             finite = np.isfinite(costs).any()
