@@ -30,20 +30,9 @@ from acstate_wrapper.wrappers import ACStateObservation, VecACStateObservation
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+from goal_success import success_rate  # examples/goal_success.py, beside this script
 
 ENV_ID = "ExoEnvs/DistractorArmGoal-v0"
-
-
-def success_rate(model: DQN, env: gym.Env, episodes: int, seed: int) -> float:
-    wins = 0
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=seed + episode)
-        terminated = truncated = False
-        while not (terminated or truncated):
-            action, _ = model.predict(obs, deterministic=True)
-            obs, _, terminated, truncated, _ = env.step(int(action))
-        wins += int(terminated)
-    return wins / episodes
 
 
 def main() -> None:
@@ -78,7 +67,10 @@ def main() -> None:
     for chunk in range(1, args.chunks + 1):
         model.learn(args.chunk, reset_num_timesteps=False)
         steps.append(args.pretrain_steps + chunk * args.chunk)
-        success.append(success_rate(model, wrapped, args.episodes, seed=1000 + args.seed))
+        success.append(success_rate(
+            lambda obs: model.predict(obs, deterministic=True), wrapped, args.episodes,
+            seed=1000 + args.seed,
+        ))
         print(f"steps {steps[-1]:7d}  success {success[-1]:.2f}")
 
     name = "dqn_arm_quick" if args.quick else "dqn_arm"

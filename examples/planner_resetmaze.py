@@ -31,18 +31,7 @@ from acstate_wrapper.wrappers import ACStateObservation
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
-
-
-def success_rate(agent: TabularPlannerAgent, env: gym.Env, episodes: int, seed: int) -> float:
-    wins = 0
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=seed + episode)
-        terminated = truncated = False
-        while not (terminated or truncated):
-            action, _ = agent.predict(obs, deterministic=True)
-            obs, _, terminated, truncated, _ = env.step(action)
-        wins += int(terminated)
-    return wins / episodes
+from goal_success import success_rate  # examples/goal_success.py, beside this script
 
 
 def main() -> None:
@@ -81,7 +70,10 @@ def main() -> None:
         except ValueError:  # the goal's code was not reached yet: nothing to plan towards
             success.append(0.0)
         else:
-            success.append(success_rate(agent, goal_env, args.episodes, seed=1000 + args.seed))
+            success.append(success_rate(
+            lambda obs: agent.predict(obs, deterministic=True), goal_env, args.episodes,
+            seed=1000 + args.seed,
+        ))
         print(f"steps {steps[-1]:7d}  success {success[-1]:.2f}")
 
     name = "planner_resetmaze_quick" if args.quick else "planner_resetmaze"
