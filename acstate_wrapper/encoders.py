@@ -121,8 +121,10 @@ class _Scaled(nn.Module):
         self.mean.copy_(x.mean(0))
         self.inv_std.copy_(1.0 / (x.std(0, unbiased=False) + STD_FLOOR))
 
-    def standardised(self, obs: torch.Tensor) -> torch.Tensor:
-        return (self.prepared(obs) - self.mean) * self.inv_std
+    def standardised(self, obs: torch.Tensor, from_prepared: bool = False) -> torch.Tensor:
+        """Standardised network input; ``from_prepared``: ``obs`` is :meth:`prepared`'s
+        output already (the trainer prepares a trajectory once, see training.py)."""
+        return ((obs if from_prepared else self.prepared(obs)) - self.mean) * self.inv_std
 
 
 class MLPEncoder(_Scaled):
@@ -143,8 +145,8 @@ class MLPEncoder(_Scaled):
     def prepared(self, obs: torch.Tensor) -> torch.Tensor:
         return self.scaled(obs).flatten(1)
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(self.standardised(obs))
+    def forward(self, obs: torch.Tensor, from_prepared: bool = False) -> torch.Tensor:
+        return self.net(self.standardised(obs, from_prepared))
 
 
 class CNNEncoder(_Scaled):
@@ -179,8 +181,15 @@ class CNNEncoder(_Scaled):
         x = self.scaled(obs).permute(0, 3, 1, 2)
         return F.avg_pool2d(x, self.pool) if self.pool > 1 else x
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.head(self.conv(self.standardised(obs)).flatten(1))
+    def forward(self, obs: torch.Tensor, from_prepared: bool = False) -> torch.Tensor:
+        return self.head(self.conv(self.standardised(obs, from_prepared)).flatten(1))
+
+
+MIN_TOKEN_WEIGHT = 1e-6
+"""Selection-gate weights below this count as 0. A sharp gate gives the other tiles
+weights near 1e-30, and the gradients they scale in the backward pass become denormal
+floats, on which CPUs are 20 times slower (measured: NineMaze pixels training went
+from 0.09 to 1.8 s a step once the gate had settled)."""
 
 
 class GatedResidual(nn.Module):
@@ -279,27 +288,36 @@ class TileTokenEncoder(_Scaled):
             x = F.avg_pool2d(x, self.pool)
         return x.reshape(batch, n_tiles, -1)
 
-    def tokens(self, obs: torch.Tensor, only: int | None = None) -> torch.Tensor:
-        """The standardised tile tokens (see :meth:`prepared`)."""
+    def tokens(
+        self, obs: torch.Tensor, only: int | None = None, from_prepared: bool = False
+    ) -> torch.Tensor:
+        """The standardised tile tokens (see :meth:`prepared`); ``from_prepared``: ``obs``
+        is :meth:`prepared`'s output for all tiles already."""
         index = slice(None) if only is None else slice(only, only + 1)
-        return (self.prepared(obs, only) - self.mean[index]) * self.inv_std[index]
+        x = obs[:, index] if from_prepared else self.prepared(obs, only)
+        return (x - self.mean[index]) * self.inv_std[index]
 
     def token_weights(self) -> torch.Tensor:
-        """``[n_tiles]`` softmax weights of the selection gate."""
-        return torch.softmax(self.gate_logits, dim=0)
+        """``[n_tiles]`` softmax weights of the selection gate; weights below
+        :data:`MIN_TOKEN_WEIGHT` are exactly 0."""
+        weights = torch.softmax(self.gate_logits, dim=0)
+        return weights.masked_fill(weights < MIN_TOKEN_WEIGHT, 0.0)
 
     def selected_token(self) -> int:
         """Index of the tile whose code is the observation's code."""
         return int(self.gate_logits.argmax())
 
-    def forward(self, obs: torch.Tensor, only: int | None = None) -> torch.Tensor:
+    def forward(
+        self, obs: torch.Tensor, only: int | None = None, from_prepared: bool = False
+    ) -> torch.Tensor:
         """``[B, n_tiles, out_dim]`` per-token features, or ``[B, out_dim]`` for tile ``only``.
 
         Without token mixing the tiles never interact, so encoding one tile costs a
         ``n_tiles``-th of encoding them all (the selected tile, once quantising).
         """
         if only is not None and not self.token_mixing:
-            token = self.embed(self.tokens(obs, only)) + self.position[only : only + 1]
-            return self.head(self.blocks(token))[:, 0]
-        h = self.head(self.blocks(self.embed(self.tokens(obs)) + self.position))
+            token = self.embed(self.tokens(obs, only, from_prepared))
+            return self.head(self.blocks(token + self.position[only : only + 1]))[:, 0]
+        tokens = self.embed(self.tokens(obs, None, from_prepared))
+        h = self.head(self.blocks(tokens + self.position))
         return h if only is None else h[:, only]

@@ -111,21 +111,27 @@ class ACStateModel(nn.Module):
         """Whether the encoder yields one feature vector per tile (see TileTokenEncoder)."""
         return isinstance(self.encoder, TileTokenEncoder)
 
-    def _encoder_features(self, obs: torch.Tensor) -> torch.Tensor:
-        if self.tokenised and bool(self.quantizer.initialised):
-            # once quantising, only the selected tile's token carries the code
-            return self.encoder(obs, only=self.encoder.selected_token())
-        return self.encoder(obs)
+    def _encoder_features(self, obs: torch.Tensor, from_prepared: bool, one_token: bool):
+        if self.tokenised and one_token:
+            # only the selected tile's token carries the code
+            only = self.encoder.selected_token()
+            return self.encoder(obs, only=only, from_prepared=from_prepared)
+        return self.encoder(obs, from_prepared=from_prepared)
 
-    def features(self, obs: torch.Tensor) -> torch.Tensor:
-        """The Gaussian means before quantisation (what the codebook clusters)."""
-        if self.tokenised:
-            return self.gaussian(self.encoder(obs, only=self.encoder.selected_token()))[0]
-        return self.gaussian(self.encoder(obs))[0]
+    def features(self, obs: torch.Tensor, from_prepared: bool = False) -> torch.Tensor:
+        """The Gaussian means before quantisation (what the codebook clusters).
 
-    def forward_encode(self, obs: torch.Tensor) -> Encoded:
-        """Codes and bottleneck terms; ``[B, n_tiles, ...]`` for tokens before quantising."""
-        mu, log_var, kl = self.gaussian(self._encoder_features(obs))
+        ``from_prepared``: ``obs`` went through ``encoder.prepared`` already.
+        """
+        return self.gaussian(self._encoder_features(obs, from_prepared, one_token=True))[0]
+
+    def forward_encode(self, obs: torch.Tensor, from_prepared: bool = False) -> Encoded:
+        """Codes and bottleneck terms; ``[B, n_tiles, ...]`` for tokens before quantising.
+
+        ``from_prepared``: ``obs`` went through ``encoder.prepared`` already.
+        """
+        one_token = bool(self.quantizer.initialised)
+        mu, log_var, kl = self.gaussian(self._encoder_features(obs, from_prepared, one_token))
         quantized = self.quantizer(mu)
         quantized.vectors = self.gaussian.noisy(quantized.vectors, log_var)
         return Encoded(quantized, kl, log_var)
@@ -183,8 +189,12 @@ class CodeMemo:
 
     def encode(self, observations: np.ndarray) -> np.ndarray:
         """``int64[B]`` codes of a batch; only observations not seen before are encoded."""
+        if not len(observations):
+            return np.zeros(0, np.int64)
         keyed = observations if self.tile is None else observations[:, :, self.tile]
-        keys = [row.tobytes() for row in keyed]
+        flat = np.ascontiguousarray(keyed).tobytes()  # one copy, then cheap byte slices
+        size = len(flat) // len(keyed)
+        keys = [flat[i * size : (i + 1) * size] for i in range(len(keyed))]
         missing = [i for i, key in enumerate(keys) if key not in self.codes]
         if len(self.codes) + len(missing) > self.max_entries:
             self.codes.clear()

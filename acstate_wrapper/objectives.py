@@ -38,17 +38,23 @@ from acstate_wrapper.model import ACStateModel, Encoded
 
 @dataclass
 class PairBatch:
-    """A training batch: observations at ``t`` and ``t+k``, the action at ``t`` and ``k``."""
+    """A training batch: observations at ``t`` and ``t+k``, the action at ``t`` and ``k``.
+
+    ``prepared``: ``now`` and ``later`` are the encoder's prepared inputs
+    (``model.encoder.prepared``), not raw observations; only for objectives that do not
+    read raw observations (``ObjectiveSpec.reads_observations``).
+    """
 
     now: torch.Tensor
     later: torch.Tensor
     actions: torch.Tensor
     k: torch.Tensor
+    prepared: bool = False
 
 
 def encode_pair(model: ACStateModel, batch: PairBatch) -> tuple[Encoded, Encoded]:
     """Encode both ends of each pair in one pass through the encoder."""
-    both = model.forward_encode(torch.cat([batch.now, batch.later]))
+    both = model.forward_encode(torch.cat([batch.now, batch.later]), batch.prepared)
     half = len(batch.now)
     return both.rows(slice(0, half)), both.rows(slice(half, None))
 
@@ -237,6 +243,8 @@ class ObjectiveSpec:
         head: the :data:`~acstate_wrapper.heads.HEAD_KINDS` entry the model needs, or None.
         max_k: the largest horizon the loss accepts (None: any).
         label: the method's name in the paper's tables.
+        reads_observations: the loss reads raw observations (reconstruction targets,
+            augmentations), so its batches cannot carry prepared encoder inputs.
     """
 
     loss: Objective = field(repr=False)
@@ -244,6 +252,7 @@ class ObjectiveSpec:
     head: str | None = None
     max_k: int | None = None
     label: str = ""
+    reads_observations: bool = False
 
     def __call__(self, model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor]:
         return self.loss(model, batch)
@@ -257,7 +266,11 @@ OBJECTIVES: dict[str, ObjectiveSpec] = {
         one_step_inverse, "one-step inverse model", max_k=1, label="1-Step Inverse"
     ),
     "autoencoder": ObjectiveSpec(
-        autoencoder, "reconstruct x_t from its code", head="decoder", label="Autoencoder"
+        autoencoder,
+        "reconstruct x_t from its code",
+        head="decoder",
+        label="Autoencoder",
+        reads_observations=True,
     ),
     "forward": ObjectiveSpec(
         forward_model,
@@ -265,6 +278,7 @@ OBJECTIVES: dict[str, ObjectiveSpec] = {
         head="forward",
         max_k=1,
         label="Forward Generative",
+        reads_observations=True,
     ),
     "contrastive": ObjectiveSpec(
         temporal_contrastive,
@@ -277,6 +291,7 @@ OBJECTIVES: dict[str, ObjectiveSpec] = {
         "InfoNCE between two augmentations of x_t",
         head="projection",
         label="SimCLR",
+        reads_observations=True,
     ),
 }
 """Objectives by name, selectable in :class:`~acstate_wrapper.training.TrainConfig`."""

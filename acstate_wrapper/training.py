@@ -172,18 +172,59 @@ def model_config_for(
     )
 
 
-def _batch(trajectory: Trajectory, t: np.ndarray, k: np.ndarray) -> PairBatch:
-    obs = trajectory.observations
-    return PairBatch(
-        now=torch.from_numpy(obs[t]),
-        later=torch.from_numpy(obs[t + k]),
-        actions=torch.from_numpy(trajectory.actions[t]),
-        k=torch.from_numpy(k),
-    )
+PREPARED_CACHE_BYTES = 1 << 30
+"""The most memory :class:`_PairSource` spends on prepared encoder inputs for one part."""
+
+
+class _PairSource:
+    """Pairs ``(x_t, x_{t+k}, a_t, k)`` from one part of the trajectory.
+
+    When the objective reads no raw observations, the encoder's parameter-free input
+    preparation (scaling, channels first, pooling image tiles) runs once over the part
+    and the batches carry its output (if it fits in :data:`PREPARED_CACHE_BYTES`): on
+    NineMaze pixels, preparing each batch afresh cost ten times the network's forward
+    and backward pass.
+    """
+
+    def __init__(self, part: Trajectory, model: ACStateModel, cache: bool) -> None:
+        self.part = part
+        self.inputs = _prepared_inputs(model, part.observations) if cache else None
+
+    def batch(self, t: np.ndarray, k: np.ndarray) -> PairBatch:
+        if self.inputs is None:
+            source = self.part.observations
+            now, later = torch.from_numpy(source[t]), torch.from_numpy(source[t + k])
+        else:
+            now, later = self.inputs[t], self.inputs[t + k]
+        return PairBatch(
+            now=now,
+            later=later,
+            actions=torch.from_numpy(self.part.actions[t]),
+            k=torch.from_numpy(k),
+            prepared=self.inputs is not None,
+        )
+
+    def sample(self, n_pairs: int, max_k: int, rng: np.random.Generator) -> PairBatch:
+        return self.batch(*sample_pairs(self.part, n_pairs, max_k, rng))
+
+
+@torch.no_grad()
+def _prepared_inputs(
+    model: ACStateModel, observations: np.ndarray, chunk: int = 256
+) -> torch.Tensor | None:
+    """``model.encoder.prepared`` of every observation, or None if over the budget."""
+    first = model.encoder.prepared(torch.from_numpy(observations[:1]))
+    if first.numel() * first.element_size() * len(observations) > PREPARED_CACHE_BYTES:
+        return None
+    inputs = torch.empty((len(observations), *first.shape[1:]), dtype=first.dtype)
+    for start in range(0, len(observations), chunk):
+        rows = torch.from_numpy(observations[start : start + chunk])
+        inputs[start : start + chunk] = model.encoder.prepared(rows)
+    return inputs
 
 
 def _training_batch(
-    trajectory: Trajectory, config: TrainConfig, quantising: bool, rng: np.random.Generator
+    pairs: _PairSource, config: TrainConfig, quantising: bool, rng: np.random.Generator
 ) -> PairBatch:
     """Pairs with ``k <= warmup_k`` while warming up (their inverse signal is the
     strongest); once quantising, ``short_k_fraction`` of them still are, the rest reach
@@ -192,9 +233,9 @@ def _training_batch(
     n_short = config.batch_size
     if quantising:
         n_short = round(config.batch_size * config.short_k_fraction)
-    t_short, k_short = sample_pairs(trajectory, n_short, short_k, rng)
-    t_long, k_long = sample_pairs(trajectory, config.batch_size - n_short, config.max_k, rng)
-    return _batch(trajectory, np.concatenate([t_short, t_long]), np.concatenate([k_short, k_long]))
+    t_short, k_short = sample_pairs(pairs.part, n_short, short_k, rng)
+    t_long, k_long = sample_pairs(pairs.part, config.batch_size - n_short, config.max_k, rng)
+    return pairs.batch(np.concatenate([t_short, t_long]), np.concatenate([k_short, k_long]))
 
 
 def _optimiser(model: ACStateModel, lr: float) -> torch.optim.Adam:
@@ -237,12 +278,11 @@ class _Evaluator:
     """Inverse loss on a fixed set of pairs, in evaluation mode (codes without noise)."""
 
     def __init__(
-        self, trajectory: Trajectory, max_k: int, n_pairs: int, seed: int, warmup_k: int = 4
+        self, pairs: _PairSource, max_k: int, n_pairs: int, seed: int, warmup_k: int = 4
     ) -> None:
         rng = np.random.default_rng(seed)
-        self.batch = _batch(trajectory, *sample_pairs(trajectory, n_pairs, max_k, rng))
-        short_k = min(warmup_k, max_k)
-        self.short = _batch(trajectory, *sample_pairs(trajectory, n_pairs, short_k, rng))
+        self.batch = pairs.sample(n_pairs, max_k, rng)
+        self.short = pairs.sample(n_pairs, min(warmup_k, max_k), rng)
 
     @torch.no_grad()
     def update_gate(self, model: ACStateModel) -> None:
@@ -258,7 +298,7 @@ class _Evaluator:
     def noise_std(self, model: ACStateModel) -> float:
         """Mean standard deviation of the Gaussian bottleneck's noise on these steps."""
         model.eval()
-        log_var = model.forward_encode(self.batch.now).log_var
+        log_var = model.forward_encode(self.batch.now, self.batch.prepared).log_var
         model.train()
         return float((0.5 * log_var).exp().mean())
 
@@ -266,7 +306,7 @@ class _Evaluator:
     def loss(self, model: ACStateModel, objective) -> tuple[float, torch.Tensor]:
         model.eval()
         terms = objective(model, self.batch)
-        codes = model.forward_encode(self.batch.now).quantized.codes
+        codes = model.forward_encode(self.batch.now, self.batch.prepared).quantized.codes
         model.train()
         return float(terms["inverse"]), codes
 
@@ -316,9 +356,12 @@ def train(
         )
     model.train()
     optimiser = _optimiser(model, config.lr)
+    cache = not objective.reads_observations
+    train_pairs = _PairSource(train_part, model, cache)
+    val_pairs = _PairSource(val_part, model, cache)
     n_eval = min(2048, max(256, len(eligible_steps(val_part))))
-    val_eval = _Evaluator(val_part, config.max_k, n_eval, config.seed + 1, config.warmup_k)
-    train_eval = _Evaluator(train_part, config.max_k, n_eval, config.seed + 2)
+    val_eval = _Evaluator(val_pairs, config.max_k, n_eval, config.seed + 1, config.warmup_k)
+    train_eval = _Evaluator(train_pairs, config.max_k, n_eval, config.seed + 2)
 
     history: list[dict[str, float]] = []
     best = (float("inf"), 0, copy.deepcopy(model.state_dict()))
@@ -335,7 +378,7 @@ def train(
         if bool(quantizer.initialised):
             settled = step - kl_start > config.settle * config.steps
             optimiser.param_groups[0]["lr"] = config.lr * config.finetune_lr * settled
-        batch = _training_batch(train_part, config, bool(quantizer.initialised), rng)
+        batch = _training_batch(train_pairs, config, bool(quantizer.initialised), rng)
         terms = objective(model, batch)
         warm = 0.0
         if bool(quantizer.initialised):

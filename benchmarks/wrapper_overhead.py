@@ -3,12 +3,14 @@
 For each env, the same 8-env ``DummyVecEnv`` is stepped with uniformly random actions
 raw and wrapped (alternating timed rounds, best round kept, in the same run), and the
 overhead is reported as the extra time per step in percent of the raw step time.
+Rounds are 2,000 vec steps: in rounds of a few hundred, the encoder's first forward
+passes (before its code memo is warm) and timer noise dominate.
 The encoder is untrained but full-sized (the default architecture for the
 observation shape), so it costs what a trained one costs; the target on CPU is
 <= 25% for the grid-observation mazes.
 
 Run:
-    python benchmarks/wrapper_overhead.py            # ~1 minute
+    python benchmarks/wrapper_overhead.py            # ~3 minutes
     python benchmarks/wrapper_overhead.py --quick    # seconds
 """
 
@@ -42,9 +44,14 @@ def encoder_for(env: gym.Env, folder: str) -> str:
     """Save a default-architecture encoder for ``env`` (codebook initialised) in ``folder``."""
     space = env.observation_space
     model = ACStateModel(
-        ModelConfig(obs_shape=tuple(space.shape), obs_dtype=str(space.dtype),
-                    obs_low=float(space.low.min()), obs_high=float(space.high.max()),
-                    n_actions=int(env.action_space.n), max_k=16)
+        ModelConfig(
+            obs_shape=tuple(space.shape),
+            obs_dtype=str(space.dtype),
+            obs_low=float(space.low.min()),
+            obs_high=float(space.high.max()),
+            n_actions=int(env.action_space.n),
+            max_k=16,
+        )
     ).eval()
     env.reset(seed=0)
     sample = np.stack([env.step(env.action_space.sample())[0] for _ in range(256)])
@@ -64,8 +71,8 @@ def steps_per_second(venv, steps: int, rng: np.random.Generator) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--steps", type=int, default=300, help="vec steps per timed round")
-    parser.add_argument("--rounds", type=int, default=3, help="alternating rounds per setting")
+    parser.add_argument("--steps", type=int, default=2000, help="vec steps per timed round")
+    parser.add_argument("--rounds", type=int, default=5, help="alternating rounds per setting")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--quick", action="store_true", help="tiny run, for tests")
     args = parser.parse_args()
@@ -73,8 +80,10 @@ def main() -> None:
         args.steps, args.rounds = 10, 1
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(0)
-    print(f"{N_ENVS} envs, {args.steps} vec steps x {args.rounds} rounds, "
-          f"torch threads {args.threads}")
+    print(
+        f"{N_ENVS} envs, {args.steps} vec steps x {args.rounds} rounds, "
+        f"torch threads {args.threads}"
+    )
     print(f"{'env':38s} {'raw steps/s':>12s} {'wrapped':>10s} {'overhead':>9s}")
     for env_id, kwargs in CASES:
         folder = encoder_for(gym.make(env_id, **kwargs), tempfile.mkdtemp(prefix="acstate-bench-"))

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import gymnasium as gym
@@ -24,8 +25,7 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.env_util import make_vec_env
 
 import exo_envs  # noqa: F401  (registers the envs)
-from acstate_wrapper.bottleneck import BottleneckConfig
-from acstate_wrapper.training import TrainConfig
+from acstate_wrapper.bench import ARM_TRAIN
 from acstate_wrapper.wrappers import ACStateObservation, VecACStateObservation
 
 matplotlib.use("Agg")
@@ -38,7 +38,7 @@ ENV_ID = "ExoEnvs/DistractorArmGoal-v0"
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--pretrain-steps", type=int, default=10_000)
-    parser.add_argument("--train-steps", type=int, default=2000, help="encoder gradient steps")
+    parser.add_argument("--train-steps", type=int, default=1200, help="encoder gradient steps")
     parser.add_argument("--chunk", type=int, default=2000, help="DQN steps between evaluations")
     parser.add_argument("--chunks", type=int, default=8)
     parser.add_argument("--episodes", type=int, default=10, help="episodes per evaluation")
@@ -51,37 +51,70 @@ def main() -> None:
         args.episodes = 1
     args.out.mkdir(parents=True, exist_ok=True)
 
-    config = TrainConfig(steps=args.train_steps, batch_size=32 if args.quick else 256,
-                         max_k=4, seed=args.seed, num_threads=1,
-                         bottleneck=BottleneckConfig(n_codes=16))
-    wrapped = ACStateObservation(
-        gym.make(ENV_ID), pretrain_steps=args.pretrain_steps, train_config=config,
-        seed=args.seed, save_dir=args.out / "encoder_arm", one_hot=True,
+    # the settings of `acstate bench arm` (diameter 4, 32 codes, 32x32 CNN input)
+    config = replace(
+        ARM_TRAIN,
+        steps=args.train_steps,
+        batch_size=32 if args.quick else 128,
+        seed=args.seed,
+        num_threads=1,
     )
-    venv = VecACStateObservation(make_vec_env(ENV_ID, n_envs=4, seed=args.seed),
-                                 wrapped.checkpoint, one_hot=True)
-    model = DQN("MlpPolicy", venv, learning_starts=200, buffer_size=20_000, batch_size=64,
-                exploration_fraction=0.3, target_update_interval=250, train_freq=1,
-                seed=args.seed, verbose=0)
+    wrapped = ACStateObservation(
+        gym.make(ENV_ID),
+        pretrain_steps=args.pretrain_steps,
+        train_config=config,
+        seed=args.seed,
+        save_dir=args.out / "encoder_arm",
+        one_hot=True,
+    )
+    venv = VecACStateObservation(
+        make_vec_env(ENV_ID, n_envs=4, seed=args.seed), wrapped.checkpoint, one_hot=True
+    )
+    model = DQN(
+        "MlpPolicy",
+        venv,
+        learning_starts=200,
+        buffer_size=20_000,
+        batch_size=64,
+        exploration_fraction=0.3,
+        target_update_interval=250,
+        train_freq=1,
+        seed=args.seed,
+        verbose=0,
+    )
     steps, success = [], []
     for chunk in range(1, args.chunks + 1):
         model.learn(args.chunk, reset_num_timesteps=False)
         steps.append(args.pretrain_steps + chunk * args.chunk)
-        success.append(success_rate(
-            lambda obs: model.predict(obs, deterministic=True), wrapped, args.episodes,
-            seed=1000 + args.seed,
-        ))
+        success.append(
+            success_rate(
+                lambda obs: model.predict(obs, deterministic=True),
+                wrapped,
+                args.episodes,
+                seed=1000 + args.seed,
+            )
+        )
         print(f"steps {steps[-1]:7d}  success {success[-1]:.2f}")
 
     name = "dqn_arm_quick" if args.quick else "dqn_arm"
-    (args.out / f"{name}.json").write_text(json.dumps(
-        {"args": {k: str(v) for k, v in vars(args).items()}, "steps": steps, "success": success},
-        indent=1,
-    ))
+    (args.out / f"{name}.json").write_text(
+        json.dumps(
+            {
+                "args": {k: str(v) for k, v in vars(args).items()},
+                "steps": steps,
+                "success": success,
+            },
+            indent=1,
+        )
+    )
     figure, axis = plt.subplots(figsize=(6, 4))
     axis.plot(steps, success, marker="o")
-    axis.set(xlabel="environment steps (incl. pretraining)", ylabel="goal success",
-             title="DQN + AC-State codes on DistractorArmGoal-v0", ylim=(-0.05, 1.05))
+    axis.set(
+        xlabel="environment steps (incl. pretraining)",
+        ylabel="goal success",
+        title="DQN + AC-State codes on DistractorArmGoal-v0",
+        ylim=(-0.05, 1.05),
+    )
     figure.tight_layout()
     figure.savefig(args.out / f"{name}.png", dpi=120)
     print(f"wrote {args.out / name}.json and .png")

@@ -8,9 +8,7 @@ from typing import Any
 import gymnasium as gym
 
 
-def success_rate(
-    predict: Callable[[Any], Any], env: gym.Env, episodes: int, seed: int
-) -> float:
+def success_rate(predict: Callable[[Any], Any], env: gym.Env, episodes: int, seed: int) -> float:
     """Fraction of ``episodes`` (seeded ``seed``, ``seed + 1``, ...) that end terminated,
     acting with ``predict(obs) -> action`` (an SB3-style ``predict`` returns a pair)."""
     wins = 0

@@ -65,8 +65,11 @@ class DriftingBlocks(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     def _ground(self, info: dict) -> dict:
         base = self.env.unwrapped
         x, y = base.agent_pos
-        return {**info, "endo_state": int((y * base.width + x) * 4 + base.agent_dir),
-                "exo_state": self.blocks.flatten().copy()}
+        return {
+            **info,
+            "endo_state": int((y * base.width + x) * 4 + base.agent_dir),
+            "exo_state": self.blocks.flatten().copy(),
+        }
 
     def observation(self, observation: np.ndarray) -> np.ndarray:
         panel = np.zeros_like(observation)
@@ -99,18 +102,29 @@ def main() -> None:
         args.pretrain_steps, args.train_steps, args.rl_steps, args.episodes = 300, 60, 256, 2
     args.out.mkdir(parents=True, exist_ok=True)
 
-    config = TrainConfig(steps=args.train_steps, batch_size=32 if args.quick else 256,
-                         max_k=8, seed=args.seed, num_threads=1,
-                         bottleneck=BottleneckConfig(n_codes=80))
-    wrapped = ACStateObservation(make_env(), pretrain_steps=args.pretrain_steps,
-                                 train_config=config, seed=args.seed,
-                                 save_dir=args.out / "encoder_minigrid")
+    config = TrainConfig(
+        steps=args.train_steps,
+        batch_size=32 if args.quick else 256,
+        max_k=8,
+        seed=args.seed,
+        num_threads=1,
+        bottleneck=BottleneckConfig(n_codes=80),
+    )
+    wrapped = ACStateObservation(
+        make_env(),
+        pretrain_steps=args.pretrain_steps,
+        train_config=config,
+        seed=args.seed,
+        save_dir=args.out / "encoder_minigrid",
+    )
     held_out = collect_random(make_env(), 2000, seed=args.seed + 999, progress=False)
     codes, ground = wrapped.model.encode(held_out.observations), held_out.endo_states
     mapping = code_to_ground(codes[:1000], ground[:1000], wrapped.model.n_codes)
     accuracy = ground_state_accuracy(mapping, codes[1000:], ground[1000:])
-    print(f"held-out ground-state accuracy {accuracy:.3f}, {len(np.unique(codes))} codes for "
-          f"{len(np.unique(ground))} visited states")
+    print(
+        f"held-out ground-state accuracy {accuracy:.3f}, {len(np.unique(codes))} codes for "
+        f"{len(np.unique(ground))} visited states"
+    )
 
     checkpoint = wrapped.checkpoint
     venv = make_vec_env(lambda: ACStateObservation(make_env(), checkpoint), 4, seed=args.seed)
@@ -124,8 +138,11 @@ def main() -> None:
             action, _ = model.predict(obs, deterministic=True)
             obs, _, terminated, truncated, _ = wrapped.step(int(action))
         wins += int(terminated)
-    result = {"accuracy": accuracy, "success": wins / args.episodes,
-              "steps": args.pretrain_steps + args.rl_steps}
+    result = {
+        "accuracy": accuracy,
+        "success": wins / args.episodes,
+        "steps": args.pretrain_steps + args.rl_steps,
+    }
     print(f"PPO on codes: goal success {result['success']:.2f} after {result['steps']} env steps")
     name = "minigrid_distractor_quick" if args.quick else "minigrid_distractor"
     (args.out / f"{name}.json").write_text(json.dumps(result, indent=1))

@@ -1,8 +1,10 @@
 """PPO on NineMaze's goal task: AC-State latent codes vs raw pixels vs the true state.
 
 Three PPO agents learn the same task (``ExoEnvs/NineMazeGoal-v0``: reach the corner
-(5, 5) from (0, 0) within 100 steps, while eight exogenous agents move in the mazes
-beside it) with the same seeds and step budget:
+(5, 5) within 100 steps, while eight exogenous agents move in the mazes beside it) with
+the same seeds and step budget. Each episode starts in a random cell (``start=None``),
+so a policy has to read where the agent is; ``--fixed-start`` keeps the registered
+start (0, 0), where one memorised action sequence solves the task whatever is seen.
 
 * ``acstate``: observations are the discrete codes of an encoder pretrained on wrap
   (``ACStateObservation(env, pretrain_steps=N)``, grid observations, random policy);
@@ -69,6 +71,8 @@ class Args:
     """which agents to run"""
     out: Path = Path("examples/results")
     """where the JSON and the plot go"""
+    fixed_start: bool = False
+    """start every episode at (0, 0) as registered (default: a random cell)"""
     quick: bool = False
     """tiny budgets, for tests"""
 
@@ -89,6 +93,11 @@ def parse_args() -> Args:
         args.budget, args.pretrain_steps, args.train_steps = 700, 300, 60
         args.seeds, args.eval_every, args.eval_episodes = [0], 350, 1
     return args
+
+
+def make_task(args: Args, **kwargs) -> gym.Env:
+    """The goal task, with random start cells unless ``args.fixed_start``."""
+    return gym.make(ENV_ID, **kwargs, **({} if args.fixed_start else {"start": None}))
 
 
 class TrueState(gym.ObservationWrapper):
@@ -144,10 +153,12 @@ class SuccessCurve(BaseCallback):
         return wins / self.episodes
 
 
-def held_out_quality(wrapped: ACStateObservation, seed: int, n_steps: int = 4000) -> dict:
+def held_out_quality(
+    wrapped: ACStateObservation, args: Args, seed: int, n_steps: int = 4000
+) -> dict:
     """Ground-state accuracy of the codes on fresh random-policy data (never trained on):
     codes are mapped to states on the first half, scored on the second."""
-    trajectory = collect_random(gym.make(ENV_ID, obs_type="grid"), n_steps, seed + 999, False)
+    trajectory = collect_random(make_task(args, obs_type="grid"), n_steps, seed + 999, False)
     codes, ground = wrapped.model.encode(trajectory.observations), trajectory.endo_states
     half = len(codes) // 2
     mapping = code_to_ground(codes[:half], ground[:half], wrapped.model.n_codes)
@@ -164,31 +175,36 @@ def run(variant: str, seed: int, args: Args) -> dict:
     offset, policy, quality = 0, "MlpPolicy", None
     if variant == "acstate":
         config = TrainConfig(
-            steps=args.train_steps, seed=seed, num_threads=1,
+            steps=args.train_steps,
+            seed=seed,
+            num_threads=1,
             batch_size=32 if args.quick else 256,
             bottleneck=BottleneckConfig(n_codes=64),
         )
         wrapped = ACStateObservation(
-            gym.make(ENV_ID, obs_type="grid"), pretrain_steps=args.pretrain_steps,
-            train_config=config, seed=seed, save_dir=args.out / f"encoder_ninemaze_seed{seed}",
+            make_task(args, obs_type="grid"),
+            pretrain_steps=args.pretrain_steps,
+            train_config=config,
+            seed=seed,
+            save_dir=args.out / f"encoder_ninemaze_seed{seed}",
         )
         checkpoint = wrapped.checkpoint
-        quality = held_out_quality(wrapped, seed)
+        quality = held_out_quality(wrapped, args, seed)
         print(f"acstate  seed {seed}: held-out encoder quality {quality}")
 
         def make_env():
-            return ACStateObservation(gym.make(ENV_ID, obs_type="grid"), checkpoint)
+            return ACStateObservation(make_task(args, obs_type="grid"), checkpoint)
 
         offset = args.pretrain_steps
     elif variant == "pixels":
         policy = "CnnPolicy"
 
         def make_env():
-            return gym.make(ENV_ID, tile_size=args.tile_size)
+            return make_task(args, tile_size=args.tile_size)
     else:
 
         def make_env():
-            return TrueState(gym.make(ENV_ID, obs_type="grid"))
+            return TrueState(make_task(args, obs_type="grid"))
 
     pretrain_s = time.perf_counter() - start
     venv = make_vec_env(make_env, n_envs=4, seed=seed)
@@ -220,11 +236,18 @@ def plot(results: list[dict], path: Path) -> None:
     colours = {"acstate": "tab:blue", "pixels": "tab:red", "oracle": "tab:green"}
     for result in results:
         axis.plot(
-            result["steps"], result["success"], color=colours[result["variant"]], alpha=0.8,
+            result["steps"],
+            result["success"],
+            color=colours[result["variant"]],
+            alpha=0.8,
             label=result["variant"] if result["seed"] == results[0]["seed"] else None,
         )
-    axis.set(xlabel="environment steps (acstate: incl. pretraining)", ylabel="goal success",
-             title="PPO on NineMazeGoal-v0", ylim=(-0.05, 1.05))
+    axis.set(
+        xlabel="environment steps (acstate: incl. pretraining)",
+        ylabel="goal success",
+        title="PPO on NineMazeGoal-v0",
+        ylim=(-0.05, 1.05),
+    )
     axis.legend()
     figure.tight_layout()
     figure.savefig(path, dpi=120)

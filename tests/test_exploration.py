@@ -125,15 +125,20 @@ def test_outputs_are_written(snake_run):
         assert (out / name).stat().st_size > 0
     data = json.loads((out / "explore.json").read_text())
     assert data["states_explored"] == report.states_explored and data["planning"]["trials"] == 40
-    assert "| samples | ground-truth states explored | learned codes used |" in (
-        out / "report.md"
-    ).read_text()
+    assert (
+        "| samples | ground-truth states explored | learned codes used |"
+        in (out / "report.md").read_text()
+    )
 
 
 def test_random_steps_bound_k_to_their_plan():
     env = gym.make("ExoEnvs/ResetMaze-v0", **SNAKE_KWARGS)
     config = ExploreConfig(
-        samples=900, initial_random=300, refit_every=600, refit_steps=50, eval_samples=0,
+        samples=900,
+        initial_random=300,
+        refit_every=600,
+        refit_steps=50,
+        eval_samples=0,
         train=TrainConfig(steps=100, max_k=8, batch_size=64, eval_every=50),
     )
     _, _, trajectory, _ = explore(env, config, progress=False)

@@ -8,13 +8,15 @@ import json
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 import exo_envs  # noqa: F401
+from acstate_wrapper import training
 from acstate_wrapper.bottleneck import BottleneckConfig
 from acstate_wrapper.checkpoint import CheckpointError, load_model, save_model
 from acstate_wrapper.data import Trajectory, collect_random, sample_pairs, segment_horizon
 from acstate_wrapper.discovery import score
-from acstate_wrapper.encoders import EncoderConfig, default_encoder_kind
+from acstate_wrapper.encoders import MIN_TOKEN_WEIGHT, EncoderConfig, default_encoder_kind
 from acstate_wrapper.training import MemorisationWarning, TrainConfig, train
 
 SMALL = TrainConfig(steps=1500, max_k=8, eval_every=100, batch_size=128)
@@ -64,6 +66,30 @@ def test_same_seed_gives_the_same_codes(maze_data):
         for _ in range(2)
     ]
     np.testing.assert_array_equal(codes[0], codes[1])
+
+
+def test_cached_encoder_inputs_train_exactly_as_uncached(maze_data, monkeypatch):
+    """Preparing a trajectory's encoder inputs once changes speed, not results."""
+    env, train_traj, test_traj = maze_data
+    config = dataclasses.replace(SMALL, steps=300)
+    cached = train(train_traj, config, env.observation_space, progress=False)
+    monkeypatch.setattr(training, "PREPARED_CACHE_BYTES", 0)
+    uncached = train(train_traj, config, env.observation_space, progress=False)
+    np.testing.assert_array_equal(
+        cached.model.encode(test_traj.observations), uncached.model.encode(test_traj.observations)
+    )
+    assert cached.history == uncached.history
+
+
+def test_negligible_gate_weights_are_exact_zeros(trained):
+    """A settled gate gives the other tiles exactly 0 (tiny weights make denormal,
+    20x slower gradients on CPU), and the weights still sum to 1."""
+    encoder = trained.model.encoder
+    weights = encoder.token_weights()
+    assert weights[encoder.selected_token()] > 0.99
+    others = weights[torch.arange(len(weights)) != encoder.selected_token()]
+    assert bool(((others == 0) | (others >= MIN_TOKEN_WEIGHT)).all())
+    assert float(weights.sum()) == pytest.approx(1.0, abs=1e-5)
 
 
 def test_memorisation_guard_fires_on_a_flat_encoder():

@@ -34,7 +34,11 @@ from acstate_wrapper.wrappers import (
 MAZE = "ExoEnvs/NineMaze-v0"
 MAZE_KWARGS = {"obs_type": "grid", "num_exo": 1}
 TINY = TrainConfig(
-    steps=200, batch_size=64, max_k=4, eval_every=50, num_threads=1,
+    steps=200,
+    batch_size=64,
+    max_k=4,
+    eval_every=50,
+    num_threads=1,
     bottleneck=BottleneckConfig(n_codes=16),
 )
 ENV_IDS = sorted(env_id for env_id in gym.registry if env_id.startswith("ExoEnvs/"))
@@ -176,7 +180,11 @@ def _subproc(env_fns):
 def test_pretrain_on_wrap_is_deterministic(tmp_path):
     def codes(folder: str):
         wrapped = ACStateObservation(
-            make(), pretrain_steps=300, train_config=TINY, seed=0, save_dir=tmp_path / folder,
+            make(),
+            pretrain_steps=300,
+            train_config=TINY,
+            seed=0,
+            save_dir=tmp_path / folder,
             progress=False,
         )
         obs = [wrapped.reset(seed=5)[0]] + [wrapped.step(a % 4)[0] for a in range(40)]
@@ -211,7 +219,8 @@ def test_mismatched_observation_space_names_both_spaces(checkpoint):
         VecACStateObservation(make_vec_env(MAZE, 2, env_kwargs={"num_exo": 1}), checkpoint)
     with pytest.raises(TypeError, match="dtype"):
         env = gym.wrappers.TransformObservation(
-            make(), lambda o: o.astype(np.float32),
+            make(),
+            lambda o: o.astype(np.float32),
             gym.spaces.Box(0, 2, (6, 12), np.float32),
         )
         ACStateObservation(env, checkpoint)
@@ -301,8 +310,14 @@ def test_gymnasium_vector_wrapper(checkpoint):
 
 # ---------------------------------------------------------------- SB3 agents
 def test_ppo_and_dqn_learn_on_wrapped_envs(checkpoint):
-    PPO("MlpPolicy", make_vec_env(lambda: ACStateObservation(make(), checkpoint), 2),
-        n_steps=32, batch_size=32, n_epochs=1, seed=0).learn(64)
+    PPO(
+        "MlpPolicy",
+        make_vec_env(lambda: ACStateObservation(make(), checkpoint), 2),
+        n_steps=32,
+        batch_size=32,
+        n_epochs=1,
+        seed=0,
+    ).learn(64)
     venv = VecACStateObservation(make_vec_env(MAZE, 2, env_kwargs=MAZE_KWARGS), checkpoint, True)
     DQN("MlpPolicy", venv, learning_starts=16, buffer_size=200, batch_size=16, seed=0).learn(64)
 
@@ -314,9 +329,13 @@ def _encoder_state(policy) -> dict[str, torch.Tensor]:
 def test_extractor_stays_frozen_through_ortho_init_and_learn(checkpoint):
     saved = ACStateFeaturesExtractor(make().observation_space, checkpoint).encoder.state_dict()
     model = PPO(
-        "MlpPolicy", make_vec_env(MAZE, 2, env_kwargs=MAZE_KWARGS),
+        "MlpPolicy",
+        make_vec_env(MAZE, 2, env_kwargs=MAZE_KWARGS),
         policy_kwargs=ACStateFeaturesExtractor.policy_kwargs(checkpoint),
-        n_steps=32, batch_size=32, n_epochs=2, seed=0,
+        n_steps=32,
+        batch_size=32,
+        n_epochs=2,
+        seed=0,
     )
     assert model.policy.ortho_init
     after_init = _encoder_state(model.policy)
@@ -332,11 +351,15 @@ def test_extractor_stays_frozen_through_ortho_init_and_learn(checkpoint):
 
 def test_extractor_fine_tune_updates_the_encoder(checkpoint):
     model = PPO(
-        "MlpPolicy", make_vec_env(MAZE, 2, env_kwargs=MAZE_KWARGS),
+        "MlpPolicy",
+        make_vec_env(MAZE, 2, env_kwargs=MAZE_KWARGS),
         policy_kwargs=ACStateFeaturesExtractor.policy_kwargs(
             checkpoint, fine_tune=True, features="continuous"
         ),
-        n_steps=32, batch_size=32, n_epochs=2, seed=0,
+        n_steps=32,
+        batch_size=32,
+        n_epochs=2,
+        seed=0,
     )
     before = _encoder_state(model.policy)
     model.learn(64)
@@ -360,8 +383,13 @@ def test_extractor_accepts_channel_first_images(tmp_path):
 # ---------------------------------------------------------------- examples (smoke runs)
 @pytest.mark.parametrize(
     "script",
-    ["examples/ppo_ninemaze.py", "examples/dqn_arm.py", "examples/planner_resetmaze.py",
-     "examples/minigrid_distractor.py", "benchmarks/wrapper_overhead.py"],
+    [
+        "examples/ppo_ninemaze.py",
+        "examples/dqn_arm.py",
+        "examples/planner_resetmaze.py",
+        "examples/minigrid_distractor.py",
+        "benchmarks/wrapper_overhead.py",
+    ],
 )
 def test_example_runs_quick(script, tmp_path):
     import subprocess
@@ -369,6 +397,11 @@ def test_example_runs_quick(script, tmp_path):
 
     root = Path(__file__).resolve().parents[1]
     extra = [] if script.startswith("benchmarks") else ["--out", str(tmp_path)]
-    done = subprocess.run([sys.executable, script, "--quick", *extra], cwd=root,
-                          capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [sys.executable, script, "--quick", *extra],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr[-2000:]
