@@ -5,7 +5,7 @@
 * ``acstate evaluate ENCODER [ENV_ID]``: score a saved encoder on new trajectories;
 * ``acstate explore [ENV_ID]``: explore with the planning policy (paper Algorithm 2) or
   a random one, refitting the encoder as data grows; states explored, heat maps, metrics;
-* ``acstate bench TABLE``: reproduce one of the paper's tables (or ``all``) beside the
+* ``acstate bench TABLE [TABLE ...]``: reproduce the paper's tables (or ``all``) beside the
   paper's numbers, writing Markdown, JSON and figures;
 * ``acstate demo``: make each registered env, step it and save a frame.
 """
@@ -125,7 +125,7 @@ def explore(args: argparse.Namespace) -> None:
 
 
 def bench(args: argparse.Namespace) -> None:
-    """Reproduce one of the paper's tables beside the paper's numbers."""
+    """Reproduce the paper's tables beside the paper's numbers."""
     from acstate_wrapper.bench import run_tables
 
     for result in run_tables(args.table, quick=args.quick, out=args.out, progress=not args.quiet):
@@ -211,7 +211,11 @@ def build_parser() -> argparse.ArgumentParser:
     x.set_defaults(run=explore)
 
     b = commands.add_parser("bench", help=bench.__doc__, description=bench.__doc__)
-    b.add_argument("table", help="a table name, or all (an unknown name lists them)")
+    b.add_argument(
+        "table",
+        nargs="+",
+        help="table names, or all (an unknown name lists them; tables run together share runs)",
+    )
     b.add_argument("--quick", action="store_true", help="tiny scale, seconds (for tests)")
     b.add_argument("--out", default="benchmarks/results", help="results folder")
     b.add_argument("--quiet", action="store_true", help="no progress output")

@@ -93,8 +93,8 @@ def test_unknown_objective_and_table_names_list_the_valid_ones():
         get_objective("pixel_forward")
     with pytest.raises(SystemExit, match="autoencoder"):
         main(["discover", "--objective", "nope", "--samples", "50", "--quiet"])
-    with pytest.raises(SystemExit, match="'arm'"):
-        main(["bench", "mazes", "--quick", "--quiet"])
+    with pytest.raises(SystemExit, match="'arm', 'codes', 'housenav', 'mazes', 'samples', 'all'"):
+        main(["bench", "nope", "--quick", "--quiet"])
 
 
 def test_simclr_augmentation_shifts_and_jitters_within_bounds():
