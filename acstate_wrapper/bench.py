@@ -192,14 +192,18 @@ class ArmScale(Scale):
     figure_steps: int = 12
 
 
-ARM_FULL = ArmScale(samples=14_000, eval_samples=3_000, steps=1200)
+ARM_FULL = ArmScale(samples=14_000, eval_samples=3_000, steps=2000)
 ARM_QUICK = ArmScale(samples=300, eval_samples=200, steps=20, batch_size=32, figure_steps=4)
 ARM_TRAIN = TrainConfig(
     max_k=5,
+    quantize_after=0.6,
     encoder=EncoderConfig(cnn_input=32),
     bottleneck=BottleneckConfig(n_codes=32),
 )
-"""Shared by every method: the arm's diameter is 4; 32x32 CNN input keeps it CPU-fast."""
+"""Shared by every method: the arm's diameter is 4; 32x32 CNN input keeps it CPU-fast.
+A long warm-up (1,200 of 2,000 steps) before the codebook: after 480 the features of
+the middle row are not yet apart, k-means gives them shared codes, and the frozen
+encoder keeps them merged (seed 1: 82.5% accuracy, 26.4% DDE; with 1,200: 99.9%, 0.49%)."""
 
 
 def arm_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
@@ -295,14 +299,18 @@ neighbouring viewpoints (AC-State 53% viewpoint accuracy on 5 codes at 20,000)."
 HOUSE_QUICK = Scale(samples=300, eval_samples=200, steps=20, batch_size=32)
 HOUSE_TRAIN = TrainConfig(
     max_k=6,
-    kl_weight=1e-2,
+    kl_weight=7e-3,
     finetune_lr=1.0,
     encoder=EncoderConfig(hidden=128),
     bottleneck=BottleneckConfig(n_codes=32),
 )
 """AC-State's settings. The elevation changes more pixels than a move does, so the
 warm-up's k-means splits each viewpoint by elevation; the encoder keeps learning once
-quantising (``finetune_lr=1``) so the KL can pull those codes together until they merge."""
+quantising (``finetune_lr=1``) so the KL can pull those codes together until they merge.
+The window is narrow and seed-dependent (measured, seeds 0-3 at KL 0.005 / 0.007 /
+0.008 / 0.01: elevation splits kept at 0.005, neighbouring viewpoints merged at 0.01 for
+seeds 0 and 2; at 0.007 seed 0 gives 100% viewpoint and 91% exo-ignoring accuracy, seed
+2 81%, seed 1 58%). A merge test on the held-out inverse loss would remove this knob."""
 HOUSE_BASELINE_TRAIN = replace(HOUSE_TRAIN, kl_weight=TrainConfig.kl_weight)
 """The baselines': the same but for the default KL weight (at AC-State's, the autoencoder
 and the forward model collapse to a single code)."""

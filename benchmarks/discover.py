@@ -13,25 +13,18 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
-from acstate_wrapper.bottleneck import BottleneckConfig
+from acstate_wrapper.bench import ARM_FULL, ARM_TRAIN
 from acstate_wrapper.discovery import discover
-from acstate_wrapper.encoders import EncoderConfig
-from acstate_wrapper.training import TrainConfig
 
 RESULTS = Path(__file__).parent / "results"
 
-# The arm: diameter 4 (max_k 5), 9 states (32 codes), 32x32 CNN input and 1,200 steps
-# of 128 pairs keep its 14,000 frames CPU-fast (the settings of `acstate bench arm`).
+# The arm: the settings of `acstate bench arm` (diameter 4: max_k 5; 9 states: 32 codes;
+# 32x32 CNN input; 2,000 steps of 128 pairs, the codebook after a 1,200-step warm-up).
 TRAIN_CONFIGS = {
-    "arm-64": TrainConfig(
-        max_k=5,
-        steps=1200,
-        batch_size=128,
-        encoder=EncoderConfig(cnn_input=32),
-        bottleneck=BottleneckConfig(n_codes=32),
-    )
+    "arm-64": replace(ARM_TRAIN, steps=ARM_FULL.steps, batch_size=ARM_FULL.batch_size),
 }
 
 # name: (env id, kwargs, samples, targets: accuracy %, DDE %, parsimony, minutes)

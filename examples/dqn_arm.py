@@ -25,7 +25,7 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.env_util import make_vec_env
 
 import exo_envs  # noqa: F401  (registers the envs)
-from acstate_wrapper.bench import ARM_TRAIN
+from acstate_wrapper.bench import ARM_FULL, ARM_TRAIN
 from acstate_wrapper.wrappers import ACStateObservation, VecACStateObservation
 
 matplotlib.use("Agg")
@@ -38,7 +38,9 @@ ENV_ID = "ExoEnvs/DistractorArmGoal-v0"
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--pretrain-steps", type=int, default=10_000)
-    parser.add_argument("--train-steps", type=int, default=1200, help="encoder gradient steps")
+    parser.add_argument(
+        "--train-steps", type=int, default=ARM_FULL.steps, help="encoder gradient steps"
+    )
     parser.add_argument("--chunk", type=int, default=2000, help="DQN steps between evaluations")
     parser.add_argument("--chunks", type=int, default=8)
     parser.add_argument("--episodes", type=int, default=10, help="episodes per evaluation")
