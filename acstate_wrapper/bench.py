@@ -120,7 +120,9 @@ class TableResult:
                 if key in in_paper:
                     cells.append(format(paper[key], fmt) if key in paper else "-")
             lines.append("| " + " | ".join(cells) + " |")
-        lines += ["", *self.notes, "", *[f"![{name}]({name})" for name in self.figures], ""]
+        for note in self.notes:  # one paragraph each
+            lines += ["", note]
+        lines += ["", *[f"![{name}]({name})" for name in self.figures], ""]
         return "\n".join(lines)
 
     def write(self, out: Path) -> tuple[Path, Path]:
