@@ -431,18 +431,15 @@ SAMPLES_PAPER = {
 
 
 @dataclass(frozen=True)
-class ExploreScale:
-    """Budget of an exploration table: exploration and held-out steps, random steps
-    before the first fit, goal-seeking steps between refits, gradient steps of the first
-    fit and of each refit, and pairs per step."""
+class ExploreScale(Scale):
+    """An exploration table's :class:`Scale` (``steps``: the first fit's gradient steps),
+    with the random steps before the first fit, the goal-seeking steps between refits
+    and the gradient steps of each refit (defaults: those of ``acstate explore``)."""
 
-    samples: int
-    eval_samples: int
-    initial_random: int
-    refit_every: int
-    steps: int
-    refit_steps: int
     batch_size: int = 256
+    initial_random: int = ExploreConfig.initial_random
+    refit_every: int = ExploreConfig.refit_every
+    refit_steps: int = ExploreConfig.refit_steps
 
     def config(self, n_codes: int, objective: str = "acstate") -> ExploreConfig:
         """Planned exploration at this scale with ``n_codes`` codes, trained on ``objective``."""
@@ -457,23 +454,16 @@ class ExploreScale:
         return exploration_config(replace(base, train=train), n_codes, objective)
 
 
-MAZE_FULL = ExploreScale(
-    samples=25_000,
-    eval_samples=3_000,
-    initial_random=2_000,
-    refit_every=1_000,
-    steps=2_000,
-    refit_steps=500,
-)
+MAZE_FULL = ExploreScale(samples=25_000, eval_samples=3_000, steps=2_000)
 """The paper's 25,000 samples, with the settings of ``acstate explore``."""
 MAZE_QUICK = ExploreScale(
     samples=400,
     eval_samples=200,
+    steps=40,
+    batch_size=32,
     initial_random=200,
     refit_every=100,
-    steps=40,
     refit_steps=20,
-    batch_size=32,
 )
 
 

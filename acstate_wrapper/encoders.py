@@ -115,9 +115,10 @@ class _Scaled(nn.Module):
         return self.scaled(obs)
 
     @torch.no_grad()
-    def fit_statistics(self, obs: torch.Tensor) -> None:
-        """Set the per-element mean and spread from a sample of raw observations."""
-        x = self.prepared(obs)
+    def fit_statistics(self, obs: torch.Tensor, from_prepared: bool = False) -> None:
+        """Set the per-element mean and spread from a sample of raw observations (or of
+        :meth:`prepared`'s output, with ``from_prepared``)."""
+        x = obs if from_prepared else self.prepared(obs)
         self.mean.copy_(x.mean(0))
         self.inv_std.copy_(1.0 / (x.std(0, unbiased=False) + STD_FLOOR))
 

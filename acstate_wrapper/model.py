@@ -111,7 +111,9 @@ class ACStateModel(nn.Module):
         """Whether the encoder yields one feature vector per tile (see TileTokenEncoder)."""
         return isinstance(self.encoder, TileTokenEncoder)
 
-    def _encoder_features(self, obs: torch.Tensor, from_prepared: bool, one_token: bool):
+    def _encoder_features(
+        self, obs: torch.Tensor, from_prepared: bool, one_token: bool
+    ) -> torch.Tensor:
         if self.tokenised and one_token:
             # only the selected tile's token carries the code
             only = self.encoder.selected_token()

@@ -201,11 +201,25 @@ class _PairSource:
             later=later,
             actions=torch.from_numpy(self.part.actions[t]),
             k=torch.from_numpy(k),
-            prepared=self.inputs is not None,
+            prepared=self.prepared,
         )
 
     def sample(self, n_pairs: int, max_k: int, rng: np.random.Generator) -> PairBatch:
         return self.batch(*sample_pairs(self.part, n_pairs, max_k, rng))
+
+    def spread_sample(self, n_sample: int = 4096, raw: bool = False) -> torch.Tensor:
+        """Encoder inputs (prepared when :attr:`prepared`, raw observations with ``raw``) of
+        up to ``n_sample`` evenly spaced random-action steps."""
+        steps = eligible_steps(self.part)
+        index = steps[np.linspace(0, len(steps) - 1, min(n_sample, len(steps))).astype(np.int64)]
+        if self.inputs is None or raw:
+            return torch.from_numpy(self.part.observations[index])
+        return self.inputs[index]
+
+    @property
+    def prepared(self) -> bool:
+        """Whether batches carry prepared encoder inputs rather than raw observations."""
+        return self.inputs is not None
 
 
 @torch.no_grad()
@@ -257,19 +271,16 @@ def _warm_up_done(model: ACStateModel, step: int, config: TrainConfig) -> bool:
     return True
 
 
-def _spread_sample(trajectory: Trajectory, n_sample: int = 4096) -> torch.Tensor:
-    """Observations of (up to) ``n_sample`` evenly spaced training steps (random actions)."""
-    steps = eligible_steps(trajectory)
-    index = steps[np.linspace(0, len(steps) - 1, min(n_sample, len(steps))).astype(np.int64)]
-    return torch.from_numpy(trajectory.observations[index])
-
-
 @torch.no_grad()
-def _start_quantising(model: ACStateModel, trajectory: Trajectory) -> None:
-    """Initialise the codebook from k-means on features of evenly spaced steps."""
-    obs = _spread_sample(trajectory)
+def _start_quantising(model: ACStateModel, pairs: _PairSource) -> None:
+    """Initialise the codebook from k-means on features of evenly spaced steps.
+
+    From raw observations: a CNN reads its cached (contiguous) inputs and its
+    channels-last ones from raw frames with differences of 1e-8, which k-means would carry
+    into different codebooks than the measured benchmarks started from.
+    """
     model.eval()
-    features = model.features(obs)
+    features = model.features(pairs.spread_sample(raw=True))
     model.quantizer.initialise(features)
     model.train()
 
@@ -346,9 +357,9 @@ def train(
     torch.set_num_threads(config.num_threads or default_num_threads())
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
+    fresh = model is None
     if model is None:
         model = ACStateModel(model_config_for(trajectory, config, observation_space))
-        model.encoder.fit_statistics(_spread_sample(train_part))
     elif model.config.obs_shape != trajectory.obs_shape:
         raise ValueError(
             f"warm-start model expects observations {model.config.obs_shape}, the trajectory "
@@ -359,6 +370,8 @@ def train(
     cache = not objective.reads_observations
     train_pairs = _PairSource(train_part, model, cache)
     val_pairs = _PairSource(val_part, model, cache)
+    if fresh:
+        model.encoder.fit_statistics(train_pairs.spread_sample(), train_pairs.prepared)
     n_eval = min(2048, max(256, len(eligible_steps(val_part))))
     val_eval = _Evaluator(val_pairs, config.max_k, n_eval, config.seed + 1, config.warmup_k)
     train_eval = _Evaluator(train_pairs, config.max_k, n_eval, config.seed + 2)
@@ -373,7 +386,7 @@ def train(
     for step in bar:
         quantizer.restarts_enabled = step <= config.restart_until * config.steps
         if not bool(quantizer.initialised) and _warm_up_done(model, step, config):
-            _start_quantising(model, train_part)
+            _start_quantising(model, train_pairs)
             kl_start = step
         if bool(quantizer.initialised):
             settled = step - kl_start > config.settle * config.steps

@@ -15,22 +15,17 @@ Run:
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import replace
 from pathlib import Path
 
 import gymnasium as gym
-import matplotlib
+from goal_success import plot_success, success_rate, write_results  # beside this script
 from stable_baselines3 import DQN
 from stable_baselines3.common.env_util import make_vec_env
 
 import exo_envs  # noqa: F401  (registers the envs)
 from acstate_wrapper.bench import ARM_FULL, ARM_TRAIN
 from acstate_wrapper.wrappers import ACStateObservation, VecACStateObservation
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
-from goal_success import success_rate  # examples/goal_success.py, beside this script
 
 ENV_ID = "ExoEnvs/DistractorArmGoal-v0"
 
@@ -99,26 +94,13 @@ def main() -> None:
         print(f"steps {steps[-1]:7d}  success {success[-1]:.2f}")
 
     name = "dqn_arm_quick" if args.quick else "dqn_arm"
-    (args.out / f"{name}.json").write_text(
-        json.dumps(
-            {
-                "args": {k: str(v) for k, v in vars(args).items()},
-                "steps": steps,
-                "success": success,
-            },
-            indent=1,
-        )
-    )
-    figure, axis = plt.subplots(figsize=(6, 4))
-    axis.plot(steps, success, marker="o")
-    axis.set(
-        xlabel="environment steps (incl. pretraining)",
-        ylabel="goal success",
+    write_results(args.out / f"{name}.json", args, steps=steps, success=success)
+    plot_success(
+        [(steps, success, {"marker": "o"})],
+        args.out / f"{name}.png",
         title="DQN + AC-State codes on DistractorArmGoal-v0",
-        ylim=(-0.05, 1.05),
+        xlabel="environment steps (incl. pretraining)",
     )
-    figure.tight_layout()
-    figure.savefig(args.out / f"{name}.png", dpi=120)
     print(f"wrote {args.out / name}.json and .png")
 
 

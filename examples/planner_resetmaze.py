@@ -26,12 +26,11 @@ Run:
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import gymnasium as gym
-import matplotlib
+from goal_success import plot_success, success_rate, write_results  # beside this script
 
 import exo_envs  # noqa: F401  (registers the envs)
 from acstate_wrapper.agent import TabularPlannerAgent
@@ -39,29 +38,19 @@ from acstate_wrapper.checkpoint import save_model
 from acstate_wrapper.exploration import ExploreConfig, explore
 from acstate_wrapper.training import TrainConfig
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
-from goal_success import success_rate  # examples/goal_success.py, beside this script
-
 KWARGS = {"obs_type": "grid"}
 
 
 def run(policy: str, args: argparse.Namespace) -> dict:
     """Explore with ``policy`` for the encoder, then train and evaluate the agent."""
     start = time.perf_counter()
+    quick = {}
     if args.quick:
-        config = ExploreConfig(
-            samples=args.samples,
-            policy=policy,
-            initial_random=200,
-            refit_every=200,
-            refit_steps=20,
-            eval_samples=0,
-            seed=args.seed,
-            train=TrainConfig(steps=60, batch_size=32, eval_every=30, val_blocks=5),
-        )
-    else:
-        config = ExploreConfig(samples=args.samples, policy=policy, eval_samples=0, seed=args.seed)
+        train = TrainConfig(steps=60, batch_size=32, eval_every=30, val_blocks=5)
+        quick = dict(initial_random=200, refit_every=200, refit_steps=20, train=train)
+    config = ExploreConfig(
+        samples=args.samples, policy=policy, eval_samples=0, seed=args.seed, **quick
+    )
     model, _, _, report = explore(
         gym.make("ExoEnvs/ResetMaze-v0", **KWARGS), config, progress=False
     )
@@ -114,21 +103,25 @@ def main() -> None:
     runs = [run(policy, args) for policy in args.policies]
 
     name = "planner_resetmaze_quick" if args.quick else "planner_resetmaze"
-    arguments = {k: str(v) for k, v in vars(args).items()}
-    (args.out / f"{name}.json").write_text(json.dumps({"args": arguments, "runs": runs}, indent=1))
-    figure, axis = plt.subplots(figsize=(6, 4))
-    for result in runs:
-        label = f"{result['policy']} exploration ({result['states_explored']}/68 states)"
-        axis.plot(result["steps"], result["success"], marker="o", label=label)
-    axis.set(
-        xlabel="environment steps (incl. exploration)",
-        ylabel="goal success",
+    write_results(args.out / f"{name}.json", args, runs=runs)
+    curves = [
+        (
+            result["steps"],
+            result["success"],
+            {
+                "marker": "o",
+                "label": f"{result['policy']} exploration "
+                f"({result['states_explored']}/{result['num_states']} states)",
+            },
+        )
+        for result in runs
+    ]
+    plot_success(
+        curves,
+        args.out / f"{name}.png",
         title="Tabular planner on ResetMazeGoal-v0 latent codes",
-        ylim=(-0.05, 1.05),
+        xlabel="environment steps (incl. exploration)",
     )
-    axis.legend()
-    figure.tight_layout()
-    figure.savefig(args.out / f"{name}.png", dpi=120)
     print(f"wrote {args.out / name}.json and .png")
 
 

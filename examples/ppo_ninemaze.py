@@ -24,14 +24,13 @@ Run:
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import gymnasium as gym
-import matplotlib
 import numpy as np
+from goal_success import plot_success, success_rate, write_results  # beside this script
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
@@ -42,9 +41,6 @@ from acstate_wrapper.data import collect_random
 from acstate_wrapper.metrics import code_to_ground, ground_state_accuracy
 from acstate_wrapper.training import TrainConfig
 from acstate_wrapper.wrappers import ACStateObservation
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 
 ENV_ID = "ExoEnvs/NineMazeGoal-v0"
 
@@ -142,15 +138,10 @@ class SuccessCurve(BaseCallback):
         self.points.append((self.offset + self.num_timesteps, self.success_rate()))
 
     def success_rate(self) -> float:
-        wins = 0
-        for episode in range(self.episodes):
-            obs, _ = self.eval_env.reset(seed=10_000 * (self.seed + 1) + episode)
-            terminated = truncated = False
-            while not (terminated or truncated):
-                action, _ = self.model.predict(obs, deterministic=True)
-                obs, _, terminated, truncated, _ = self.eval_env.step(int(action))
-            wins += int(terminated)
-        return wins / self.episodes
+        def predict(obs):
+            return self.model.predict(obs, deterministic=True)
+
+        return success_rate(predict, self.eval_env, self.episodes, 10_000 * (self.seed + 1))
 
 
 def held_out_quality(
@@ -232,25 +223,25 @@ def run(variant: str, seed: int, args: Args) -> dict:
 
 
 def plot(results: list[dict], path: Path) -> None:
-    figure, axis = plt.subplots(figsize=(6, 4))
     colours = {"acstate": "tab:blue", "pixels": "tab:red", "oracle": "tab:green"}
-    for result in results:
-        axis.plot(
+    curves = [
+        (
             result["steps"],
             result["success"],
-            color=colours[result["variant"]],
-            alpha=0.8,
-            label=result["variant"] if result["seed"] == results[0]["seed"] else None,
+            {
+                "color": colours[result["variant"]],
+                "alpha": 0.8,
+                "label": result["variant"] if result["seed"] == results[0]["seed"] else None,
+            },
         )
-    axis.set(
-        xlabel="environment steps (acstate: incl. pretraining)",
-        ylabel="goal success",
+        for result in results
+    ]
+    plot_success(
+        curves,
+        path,
         title="PPO on NineMazeGoal-v0",
-        ylim=(-0.05, 1.05),
+        xlabel="environment steps (acstate: incl. pretraining)",
     )
-    axis.legend()
-    figure.tight_layout()
-    figure.savefig(path, dpi=120)
 
 
 def main() -> None:
@@ -258,9 +249,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     results = [run(variant, seed, args) for variant in args.variants for seed in args.seeds]
     name = "ppo_ninemaze_quick" if args.quick else "ppo_ninemaze"
-    (args.out / f"{name}.json").write_text(
-        json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "runs": results}, indent=1)
-    )
+    write_results(args.out / f"{name}.json", args, runs=results)
     plot(results, args.out / f"{name}.png")
     print(f"wrote {args.out / name}.json and .png")
 
