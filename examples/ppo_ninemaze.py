@@ -49,17 +49,17 @@ ENV_ID = "ExoEnvs/NineMazeGoal-v0"
 class Args:
     """Command-line settings (each field is a flag)."""
 
-    budget: int = 60_000
+    budget: int = 30_000
     """environment steps per agent (for acstate: pretraining + RL)"""
-    pretrain_steps: int = 20_000
+    pretrain_steps: int = 3_000
     """random-policy steps collected to pretrain the encoder"""
     train_steps: int = 3000
     """gradient steps of the encoder's training"""
     seeds: list[int] = field(default_factory=lambda: [0, 1])
     """seeds (the same for every variant)"""
-    eval_every: int = 5000
+    eval_every: int = 2500
     """environment steps between evaluations"""
-    eval_episodes: int = 10
+    eval_episodes: int = 20
     """deterministic episodes per evaluation"""
     tile_size: int = 40
     """pixel side of each maze tile for the pixels variant (the registered default is 80)"""
