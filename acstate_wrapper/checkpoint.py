@@ -7,7 +7,7 @@ tensor's shape before it touches the weights.
 
 Example:
     >>> import tempfile
-    >>> from acstate_wrapper.model import ACStateModel, ModelConfig
+    >>> from acstate_wrapper.nn.model import ACStateModel, ModelConfig
     >>> model = ACStateModel(ModelConfig(obs_shape=(4,), obs_dtype="float32", obs_low=0.0,
     ...                                  obs_high=1.0, n_actions=3, max_k=5))
     >>> folder = tempfile.mkdtemp()
@@ -28,9 +28,9 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from acstate_wrapper import __version__
-from acstate_wrapper.bottleneck import BottleneckConfig
-from acstate_wrapper.encoders import EncoderConfig
-from acstate_wrapper.model import ACStateModel, ModelConfig
+from acstate_wrapper.nn.bottleneck import BottleneckConfig
+from acstate_wrapper.nn.encoders import EncoderConfig
+from acstate_wrapper.nn.model import ACStateModel, ModelConfig
 
 CHECKPOINT_FORMAT = 2
 WEIGHTS_FILE = "weights.safetensors"

@@ -37,8 +37,8 @@ def _env_kwargs(args: argparse.Namespace) -> dict:
 
 
 def _train_config(args: argparse.Namespace):
-    from acstate_wrapper.bottleneck import BottleneckConfig
-    from acstate_wrapper.training import TrainConfig
+    from acstate_wrapper.nn.bottleneck import BottleneckConfig
+    from acstate_wrapper.training.trainer import TrainConfig
 
     config = TrainConfig(seed=args.seed)
     bottleneck = config.bottleneck
@@ -55,7 +55,7 @@ def _train_config(args: argparse.Namespace):
 
 def discover(args: argparse.Namespace) -> None:
     """Discover the control-endogenous latent state of an environment."""
-    from acstate_wrapper.discovery import discover as run_discovery
+    from acstate_wrapper.jobs.discover import discover as run_discovery
 
     env_id = args.env_id or DEFAULT_ENV_ID
     out = Path(args.out or f"runs/discover/{env_id.split('/')[-1]}")
@@ -81,7 +81,7 @@ def evaluate(args: argparse.Namespace) -> None:
     """Score a saved encoder on fresh trajectories of an environment."""
     from acstate_wrapper.checkpoint import load_model, read_config
     from acstate_wrapper.data import collect_random
-    from acstate_wrapper.discovery import HELD_OUT_SEED_OFFSET, make_env, score
+    from acstate_wrapper.jobs.discover import HELD_OUT_SEED_OFFSET, make_env, score
 
     extra = read_config(args.encoder).get("extra", {})
     env_id = args.env_id or extra.get("env_id") or DEFAULT_ENV_ID
@@ -106,7 +106,7 @@ def evaluate(args: argparse.Namespace) -> None:
 
 def explore(args: argparse.Namespace) -> None:
     """Explore an environment with the planning policy (Algorithm 2) or a random one."""
-    from acstate_wrapper.exploration import ExploreConfig, run_exploration
+    from acstate_wrapper.jobs.explore import ExploreConfig, run_exploration
 
     env_id = args.env_id or EXPLORE_ENV_ID
     kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
@@ -126,7 +126,7 @@ def explore(args: argparse.Namespace) -> None:
 
 def bench(args: argparse.Namespace) -> None:
     """Reproduce the paper's tables beside the paper's numbers."""
-    from acstate_wrapper.bench import run_tables
+    from acstate_wrapper.jobs.tables import run_tables
 
     for result in run_tables(args.table, quick=args.quick, out=args.out, progress=not args.quiet):
         print(result.markdown())

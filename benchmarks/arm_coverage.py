@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import argparse
 
-from exo_envs.arm import changing_pixel_fraction
-from exo_envs.distractors import DISTRACTORS
+from exo_envs.arm.distractors import DISTRACTORS
+from exo_envs.arm.env import changing_pixel_fraction
 
 
 def main() -> None:

@@ -19,8 +19,13 @@ import json
 import time
 from pathlib import Path
 
-from acstate_wrapper.bench import MAZE_ENV_ID, MAZE_KWARGS, exploration_config, exploration_row
-from acstate_wrapper.exploration import ExploreConfig, run_exploration
+from acstate_wrapper.jobs.explore import ExploreConfig, run_exploration
+from acstate_wrapper.jobs.tables import (
+    MAZE_ENV_ID,
+    MAZE_KWARGS,
+    exploration_config,
+    exploration_row,
+)
 
 RESULTS = Path(__file__).parent / "results"
 

@@ -3,7 +3,7 @@
 ``ExoEnvs/DistractorArmGoal-v0``: a robot arm on a 3x3 grid of positions among
 exogenous video distractors (64x64 images); reach position 0 within 50 steps. An
 encoder is pretrained on wrap (random policy), then DQN learns on one-hot codes through
-:class:`~acstate_wrapper.wrappers.VecACStateObservation` (one forward pass per vec
+:class:`~acstate_wrapper.integrations.gym_wrappers.VecACStateObservation` (one forward pass per vec
 step, terminal observations encoded too). Success rate of deterministic episodes
 against environment steps (pretraining included) is printed, saved and plotted.
 
@@ -24,8 +24,8 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.env_util import make_vec_env
 
 import exo_envs  # noqa: F401  (registers the envs)
-from acstate_wrapper.bench import ARM_FULL, ARM_TRAIN
-from acstate_wrapper.wrappers import ACStateObservation, VecACStateObservation
+from acstate_wrapper.integrations.gym_wrappers import ACStateObservation, VecACStateObservation
+from acstate_wrapper.jobs.tables import ARM_FULL, ARM_TRAIN
 
 ENV_ID = "ExoEnvs/DistractorArmGoal-v0"
 

@@ -3,12 +3,12 @@
 On ``ExoEnvs/ResetMazeGoal-v0`` (grid observations; reach cell (9, 9) of the four-room
 maze from (1, 1) within 200 steps; two of the six actions reset the agent to (1, 1);
 eight exogenous mazes move beside it) the
-:class:`~acstate_wrapper.agent.TabularPlannerAgent` fills a latent MDP from
+:class:`~acstate_wrapper.planning.agent.TabularPlannerAgent` fills a latent MDP from
 goal-seeking exploration and plans shortest paths on the learned counts to the code of
 a goal observation (one rendered with the agent at (9, 9)).
 
 Its encoder comes from one of two runs of the same sample budget on
-``ExoEnvs/ResetMaze-v0`` (:func:`~acstate_wrapper.exploration.explore`):
+``ExoEnvs/ResetMaze-v0`` (:func:`~acstate_wrapper.jobs.explore.explore`):
 
 * ``planner``: AC-State's planned exploration (the paper's Algorithm 2), which reaches
   the far rooms and so learns codes for them;
@@ -33,10 +33,10 @@ import gymnasium as gym
 from goal_success import plot_success, success_rate, write_results  # beside this script
 
 import exo_envs  # noqa: F401  (registers the envs)
-from acstate_wrapper.agent import TabularPlannerAgent
 from acstate_wrapper.checkpoint import save_model
-from acstate_wrapper.exploration import ExploreConfig, explore
-from acstate_wrapper.training import TrainConfig
+from acstate_wrapper.jobs.explore import ExploreConfig, explore
+from acstate_wrapper.planning.agent import TabularPlannerAgent
+from acstate_wrapper.training.trainer import TrainConfig
 
 KWARGS = {"obs_type": "grid"}
 

@@ -14,58 +14,77 @@ Example:
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 from gymnasium.envs.registration import register, registry
 
-from exo_envs.arm import DistractorArmConfig, DistractorArmEnv
-from exo_envs.core import ExoBMDPEnv
-from exo_envs.house import HouseNavConfig, HouseNavEnv
-from exo_envs.house_layout import HouseLayout
-from exo_envs.maze import MazeLayout
-from exo_envs.multi_maze import MultiMazeConfig, MultiMazeEnv, NineMazeEnv, ResetMazeEnv
+if TYPE_CHECKING:  # the classes load on first use (PEP 562): ``import exo_envs`` stays cheap
+    from exo_envs.arm.env import DistractorArmConfig, DistractorArmEnv
+    from exo_envs.core import ExoBMDPEnv
+    from exo_envs.house.env import HouseNavConfig, HouseNavEnv
+    from exo_envs.house.layout import HouseLayout
+    from exo_envs.maze.env import MultiMazeConfig, MultiMazeEnv, NineMazeEnv, ResetMazeEnv
+    from exo_envs.maze.layout import MazeLayout
 
-__all__ = [
-    "DistractorArmConfig",
-    "DistractorArmEnv",
-    "ExoBMDPEnv",
-    "HouseLayout",
-    "HouseNavConfig",
-    "HouseNavEnv",
-    "MazeLayout",
-    "MultiMazeConfig",
-    "MultiMazeEnv",
-    "NineMazeEnv",
-    "ResetMazeEnv",
-    "register_envs",
-]
+_LAZY: dict[str, str] = {
+    "DistractorArmConfig": "exo_envs.arm.env",
+    "DistractorArmEnv": "exo_envs.arm.env",
+    "ExoBMDPEnv": "exo_envs.core",
+    "HouseLayout": "exo_envs.house.layout",
+    "HouseNavConfig": "exo_envs.house.env",
+    "HouseNavEnv": "exo_envs.house.env",
+    "MazeLayout": "exo_envs.maze.layout",
+    "MultiMazeConfig": "exo_envs.maze.env",
+    "MultiMazeEnv": "exo_envs.maze.env",
+    "NineMazeEnv": "exo_envs.maze.env",
+    "ResetMazeEnv": "exo_envs.maze.env",
+}
+
+__all__ = [*sorted(_LAZY), "ENV_SPECS", "register_envs"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'exo_envs' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
 
 __version__ = "0.1.0"
 
 ENV_SPECS: dict[str, dict] = {
-    "ExoEnvs/NineMaze-v0": {"entry_point": "exo_envs.multi_maze:NineMazeEnv"},
+    "ExoEnvs/NineMaze-v0": {"entry_point": "exo_envs.maze.env:NineMazeEnv"},
     "ExoEnvs/NineMazeGoal-v0": {
-        "entry_point": "exo_envs.multi_maze:NineMazeEnv",
+        "entry_point": "exo_envs.maze.env:NineMazeEnv",
         "kwargs": {"start": [0, 0], "goal": [5, 5]},
         "max_episode_steps": 100,
     },
-    "ExoEnvs/ResetMaze-v0": {"entry_point": "exo_envs.multi_maze:ResetMazeEnv"},
+    "ExoEnvs/ResetMaze-v0": {"entry_point": "exo_envs.maze.env:ResetMazeEnv"},
     "ExoEnvs/ResetMazeGoal-v0": {
-        "entry_point": "exo_envs.multi_maze:ResetMazeEnv",
+        "entry_point": "exo_envs.maze.env:ResetMazeEnv",
         "kwargs": {"goal": [9, 9]},
         "max_episode_steps": 200,
     },
-    "ExoEnvs/HouseNav-v0": {"entry_point": "exo_envs.house:HouseNavEnv"},
+    "ExoEnvs/HouseNav-v0": {"entry_point": "exo_envs.house.env:HouseNavEnv"},
     "ExoEnvs/HouseNavGoal-v0": {
-        "entry_point": "exo_envs.house:HouseNavEnv",
+        "entry_point": "exo_envs.house.env:HouseNavEnv",
         "kwargs": {"goal": 33},
         "max_episode_steps": 100,
     },
-    "ExoEnvs/DistractorArm-v0": {"entry_point": "exo_envs.arm:DistractorArmEnv"},
+    "ExoEnvs/DistractorArm-v0": {"entry_point": "exo_envs.arm.env:DistractorArmEnv"},
     "ExoEnvs/DistractorArmSmall-v0": {
-        "entry_point": "exo_envs.arm:DistractorArmEnv",
+        "entry_point": "exo_envs.arm.env:DistractorArmEnv",
         "kwargs": {"image_size": 64},
     },
     "ExoEnvs/DistractorArmGoal-v0": {
-        "entry_point": "exo_envs.arm:DistractorArmEnv",
+        "entry_point": "exo_envs.arm.env:DistractorArmEnv",
         "kwargs": {"image_size": 64, "goal": 0},
         "max_episode_steps": 50,
     },

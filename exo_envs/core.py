@@ -19,7 +19,7 @@ from typing import Any, ClassVar, Generic, TypeVar
 import gymnasium as gym
 import numpy as np
 
-from exo_envs.maze import reachable_states
+from exo_envs.grid import reachable_states
 from exo_envs.viewer import HumanViewer
 
 ObsType = TypeVar("ObsType")

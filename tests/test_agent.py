@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import exo_envs  # noqa: F401  (registers ExoEnvs/)
-from acstate_wrapper.agent import TabularPlannerAgent
-from acstate_wrapper.latent_mdp import LatentMDP
-from exo_envs.maze_render import GRID_AGENT
+from acstate_wrapper.planning.agent import TabularPlannerAgent
+from acstate_wrapper.planning.latent_mdp import LatentMDP
+from exo_envs.maze.render import GRID_AGENT
 
 
 class OracleEncoder:

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 import exo_envs  # noqa: F401  (registers the ids)
-from exo_envs.arm import (
+from exo_envs.arm.distractors import DISTRACTORS, TV
+from exo_envs.arm.env import (
     FORWARD,
     LEFT,
     MIDDLE_ROW,
@@ -24,8 +25,7 @@ from exo_envs.arm import (
     changing_pixel_fraction,
     transition_table,
 )
-from exo_envs.arm_render import EFFECTOR_HEIGHT, ArmKinematics, cell_centre
-from exo_envs.distractors import DISTRACTORS, TV
+from exo_envs.arm.render import EFFECTOR_HEIGHT, ArmKinematics, cell_centre
 
 SMALL = {"image_size": 64}
 OBJECTS = [name for name, cls in DISTRACTORS.items() if not cls.camera_effect]

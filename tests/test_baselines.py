@@ -11,19 +11,19 @@ import pytest
 import torch
 
 import exo_envs  # noqa: F401
-from acstate_wrapper.bench import TABLES, run_tables
-from acstate_wrapper.bottleneck import BottleneckConfig
 from acstate_wrapper.checkpoint import load_model, save_model
 from acstate_wrapper.cli import main
 from acstate_wrapper.data import Trajectory, collect_random
+from acstate_wrapper.jobs.tables import TABLES, run_tables
 from acstate_wrapper.metrics import (
     code_mean_observations,
     reconstruction_error,
     tabular_inverse_loss,
 )
-from acstate_wrapper.objectives import OBJECTIVES, PairBatch, augment, get_objective
-from acstate_wrapper.training import TrainConfig, train
-from exo_envs.arm import MIDDLE_ROW, NUM_CELLS, transition_table
+from acstate_wrapper.nn.bottleneck import BottleneckConfig
+from acstate_wrapper.training.objectives import OBJECTIVES, PairBatch, augment, get_objective
+from acstate_wrapper.training.trainer import TrainConfig, train
+from exo_envs.arm.env import MIDDLE_ROW, NUM_CELLS, transition_table
 
 FEW_STEPS = TrainConfig(steps=200, max_k=4, batch_size=64, eval_every=50)
 

@@ -6,10 +6,10 @@ import json
 
 import numpy as np
 
-from acstate_wrapper import bench
-from acstate_wrapper.bench import MAZE_METHODS, TABLES, progress_rows, run_tables
 from acstate_wrapper.cli import main
-from acstate_wrapper.objectives import get_objective
+from acstate_wrapper.jobs import tables as bench
+from acstate_wrapper.jobs.tables import MAZE_METHODS, TABLES, progress_rows, run_tables
+from acstate_wrapper.training.objectives import get_objective
 
 MAZE_TABLES = ("codes", "mazes", "samples")
 

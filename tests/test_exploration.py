@@ -11,7 +11,7 @@ import pytest
 
 import exo_envs  # noqa: F401
 from acstate_wrapper.data import collect_random, sample_pairs
-from acstate_wrapper.exploration import (
+from acstate_wrapper.jobs.explore import (
     ExploreConfig,
     ExploreProgress,
     GoalSeeker,
@@ -19,9 +19,9 @@ from acstate_wrapper.exploration import (
     explore,
     run_exploration,
 )
-from acstate_wrapper.latent_mdp import LatentMDP
-from acstate_wrapper.planner import Planner
-from acstate_wrapper.training import TrainConfig
+from acstate_wrapper.planning.latent_mdp import LatentMDP
+from acstate_wrapper.planning.planner import Planner
+from acstate_wrapper.training.trainer import TrainConfig
 
 # a corridor that winds through the whole grid: 17 cells, 16 steps end to end, so with
 # reset actions a third of all random actions, a random walk rarely reaches the far end

@@ -12,9 +12,9 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import exo_envs  # noqa: F401  (registers the ids)
-from exo_envs import house
-from exo_envs.house import NUM_ELEVATIONS, NUM_VIEWS, HouseNavEnv, tile_views
-from exo_envs.house_layout import MOVE_NAMES, HouseLayout, generate_house
+from exo_envs.house import env as house
+from exo_envs.house.env import NUM_ELEVATIONS, NUM_VIEWS, HouseNavEnv, tile_views
+from exo_envs.house.layout import MOVE_NAMES, HouseLayout, generate_house
 
 TWO_ROOMS = [
     "#########",

@@ -6,7 +6,9 @@ import json
 
 import numpy as np
 
-from acstate_wrapper.bench import (
+from acstate_wrapper.cli import main
+from acstate_wrapper.jobs.discover import collect_runs
+from acstate_wrapper.jobs.tables import (
     HOUSE_ENV_ID,
     HOUSE_FULL,
     HOUSE_KWARGS,
@@ -15,10 +17,8 @@ from acstate_wrapper.bench import (
     TABLES,
     train_and_score,
 )
-from acstate_wrapper.cli import main
-from acstate_wrapper.discovery import collect_runs
 from acstate_wrapper.metrics import exo_ignoring_accuracy, exo_probe_accuracy
-from exo_envs.house import NUM_ELEVATIONS
+from exo_envs.house.env import NUM_ELEVATIONS
 
 
 def test_acstate_finds_the_viewpoint_and_ignores_the_elevation():

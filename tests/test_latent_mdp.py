@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import exo_envs  # noqa: F401  (registers ExoEnvs/)
-from acstate_wrapper.latent_mdp import LatentMDP
+from acstate_wrapper.planning.latent_mdp import LatentMDP
 
 
 def random_trajectory(seed: int, n_codes: int = 7, n_actions: int = 3, steps: int = 200):

@@ -11,13 +11,13 @@ import pytest
 import torch
 
 import exo_envs  # noqa: F401
-from acstate_wrapper import training
-from acstate_wrapper.bottleneck import BottleneckConfig
 from acstate_wrapper.checkpoint import CheckpointError, load_model, save_model
 from acstate_wrapper.data import Trajectory, collect_random, sample_pairs, segment_horizon
-from acstate_wrapper.discovery import score
-from acstate_wrapper.encoders import MIN_TOKEN_WEIGHT, EncoderConfig, default_encoder_kind
-from acstate_wrapper.training import MemorisationWarning, TrainConfig, train
+from acstate_wrapper.jobs.discover import score
+from acstate_wrapper.nn.bottleneck import BottleneckConfig
+from acstate_wrapper.nn.encoders import MIN_TOKEN_WEIGHT, EncoderConfig, default_encoder_kind
+from acstate_wrapper.training import trainer as training
+from acstate_wrapper.training.trainer import MemorisationWarning, TrainConfig, train
 
 SMALL = TrainConfig(steps=1500, max_k=8, eval_every=100, batch_size=128)
 

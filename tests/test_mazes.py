@@ -8,8 +8,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from exo_envs.maze import MOVE_DELTAS, MazeLayout, four_rooms, nine_mazes
-from exo_envs.multi_maze import MultiMazeEnv
+from exo_envs.grid import MOVE_DELTAS
+from exo_envs.maze.env import MultiMazeEnv
+from exo_envs.maze.layout import MazeLayout, four_rooms, nine_mazes
 
 
 def bfs(env) -> set[int]:

@@ -7,8 +7,8 @@ from collections import deque
 import numpy as np
 import pytest
 
-from acstate_wrapper.latent_mdp import LatentMDP
-from acstate_wrapper.planner import (
+from acstate_wrapper.planning.latent_mdp import LatentMDP
+from acstate_wrapper.planning.planner import (
     METHODS,
     UNREACHABLE_STEPS_PER_CODE,
     Planner,

@@ -18,11 +18,8 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import exo_envs  # noqa: F401  (registers the envs)
-from acstate_wrapper.bottleneck import BottleneckConfig
 from acstate_wrapper.checkpoint import CheckpointError, save_model
-from acstate_wrapper.model import ACStateModel, ModelConfig
-from acstate_wrapper.training import TrainConfig
-from acstate_wrapper.wrappers import (
+from acstate_wrapper.integrations.gym_wrappers import (
     ACStateFeaturesExtractor,
     ACStateObservation,
     ACStateVectorObservation,
@@ -30,6 +27,9 @@ from acstate_wrapper.wrappers import (
     VecACStateObservation,
     pretrain_encoder,
 )
+from acstate_wrapper.nn.bottleneck import BottleneckConfig
+from acstate_wrapper.nn.model import ACStateModel, ModelConfig
+from acstate_wrapper.training.trainer import TrainConfig
 
 MAZE = "ExoEnvs/NineMaze-v0"
 MAZE_KWARGS = {"obs_type": "grid", "num_exo": 1}

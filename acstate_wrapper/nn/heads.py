@@ -1,6 +1,6 @@
 """Objective heads of the baselines: observation decoders and a contrastive projection.
 
-AC-State needs only its inverse head (in :mod:`acstate_wrapper.model`). The baselines
+AC-State needs only its inverse head (in :mod:`acstate_wrapper.nn.model`). The baselines
 of the paper's tables put another head on the *same* encoder and bottleneck:
 
 * ``"decoder"``: the autoencoder reconstructs the observation from its code;
@@ -8,7 +8,7 @@ of the paper's tables put another head on the *same* encoder and bottleneck:
   code and the action;
 * ``"projection"``: the contrastive models compare projected codes (InfoNCE).
 
-A model builds the head its :class:`~acstate_wrapper.model.ModelConfig` names, so the
+A model builds the head its :class:`~acstate_wrapper.nn.model.ModelConfig` names, so the
 head's weights are ordinary submodule parameters: the optimiser sees them and
 checkpoints save and reload them. Decoders predict a :class:`ReconstructionTarget`, the
 observation scaled to [0, 1] and average-pooled to a few pixels a side, which keeps

@@ -19,16 +19,16 @@ import numpy as np
 
 from acstate_wrapper.checkpoint import save_model
 from acstate_wrapper.data import Trajectory, collect_random
+from acstate_wrapper.jobs.plots import plot_code_map, plot_cooccurrence
 from acstate_wrapper.metrics import (
     DiscoveryMetrics,
     code_to_ground,
     cooccurrence,
     evaluate_codes,
 )
-from acstate_wrapper.model import ACStateModel
-from acstate_wrapper.objectives import get_objective
-from acstate_wrapper.plots import plot_code_map, plot_cooccurrence
-from acstate_wrapper.training import TrainConfig, train
+from acstate_wrapper.nn.model import ACStateModel
+from acstate_wrapper.training.objectives import get_objective
+from acstate_wrapper.training.trainer import TrainConfig, train
 
 HELD_OUT_SEED_OFFSET = 10_000
 
@@ -156,7 +156,7 @@ def discover(
 ) -> tuple[ACStateModel, DiscoveryReport]:
     """Collect, train and evaluate on a fresh held-out trajectory; write results to ``out``.
 
-    ``objective`` (a name from :data:`~acstate_wrapper.objectives.OBJECTIVES`) overrides
+    ``objective`` (a name from :data:`~acstate_wrapper.training.objectives.OBJECTIVES`) overrides
     ``config.objective``; the baselines train the same encoder and bottleneck.
     """
     env_kwargs = dict(env_kwargs or {})

@@ -4,7 +4,7 @@ AC-State's encoder turns each observation into one of ``n_codes`` discrete codes
 the transitions ``(code, action, next code)`` along the encoded trajectory gives a
 tabular model of the control-endogenous dynamics: transition estimates
 ``T(c' | c, a)``, visit counts, reachability, and a graph to plan on
-(:mod:`acstate_wrapper.planner`). The model reads codes only, never an encoder.
+(:mod:`acstate_wrapper.planning.planner`). The model reads codes only, never an encoder.
 
 Counts are stored densely as ``int64[n_codes, n_actions, n_codes]``
 (``8 * n_codes**2 * n_actions`` bytes: 300 KiB for 80 codes and 6 actions).

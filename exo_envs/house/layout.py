@@ -36,10 +36,10 @@ from functools import cached_property
 
 import numpy as np
 
-from exo_envs.maze import MOVE_DELTAS, reachable_states
+from exo_envs.grid import MOVE_DELTAS, reachable_states
 
 MOVE_NAMES = ("north", "south", "west", "east")
-"""The compass moves, in the order of :data:`exo_envs.maze.MOVE_DELTAS` (up, down, ...)."""
+"""The compass moves, in the order of :data:`exo_envs.grid.MOVE_DELTAS` (up, down, ...)."""
 
 WALL, CORRIDOR, CORRIDOR_VIEWPOINT = "#", ".", "*"
 ROOM_LETTERS = string.ascii_lowercase

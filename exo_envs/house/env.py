@@ -1,8 +1,8 @@
 """House navigation: a procedural stand-in for the paper's Matterport experiment.
 
 An agent moves between the viewpoints of a house of rooms and corridors (a navigation
-graph, :mod:`exo_envs.house_layout`) and sees a panorama of 12 first-person views drawn
-by a raycaster (:mod:`exo_envs.raycaster`). The camera's elevation (pitch) is changed at
+graph, :mod:`exo_envs.house.layout`) and sees a panorama of 12 first-person views drawn
+by a raycaster (:mod:`exo_envs.house.raycaster`). The camera's elevation (pitch) is changed at
 random every step, independently of the action: exogenous noise that moves the horizon
 in every view. The control-endogenous state is the viewpoint alone.
 
@@ -21,14 +21,14 @@ import numpy as np
 from gymnasium import spaces
 
 from exo_envs.core import ExoBMDPEnv
-from exo_envs.house_layout import (
+from exo_envs.house.layout import (
     MOVE_NAMES,
     NUM_FURNITURE_STYLES,
     NUM_REGIONS,
     HouseLayout,
     generate_house,
 )
-from exo_envs.raycaster import GridScene, render_panoramas
+from exo_envs.house.raycaster import GridScene, render_panoramas
 
 NUM_VIEWS = 12
 ELEVATIONS_DEG = (-30.0, 0.0, 30.0)
@@ -55,7 +55,7 @@ class HouseNavConfig:
         house_seed: the seed of the generated house's layout (not of the episodes, which
             ``reset(seed=...)`` seeds).
         layout: a custom house drawn as rows of text
-            (:class:`~exo_envs.house_layout.HouseLayout`) instead of a generated one.
+            (:class:`~exo_envs.house.layout.HouseLayout`) instead of a generated one.
         view_size: pixel side of each of the 12 square views (at least 8).
         obs_layout: ``"stack"`` for ``(12, H, W, 3)``; ``"tiled"`` for one ``(H, 12 * W, 3)``
             image, views left to right.

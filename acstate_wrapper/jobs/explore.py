@@ -39,16 +39,16 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from acstate_wrapper.data import Trajectory
-from acstate_wrapper.latent_mdp import LatentMDP
 from acstate_wrapper.metrics import (
     DiscoveryMetrics,
     code_to_ground,
     cooccurrence,
     evaluate_codes,
 )
-from acstate_wrapper.model import ACStateModel, CodeMemo
-from acstate_wrapper.planner import Planner, sample_goal
-from acstate_wrapper.training import MemorisationWarning, TrainConfig, train
+from acstate_wrapper.nn.model import ACStateModel, CodeMemo
+from acstate_wrapper.planning.latent_mdp import LatentMDP
+from acstate_wrapper.planning.planner import Planner, sample_goal
+from acstate_wrapper.training.trainer import MemorisationWarning, TrainConfig, train
 
 POLICIES = ("planner", "random")
 RANDOM_STEPS = ("first", "uniform")
@@ -74,7 +74,7 @@ class ExploreConfig:
             (see :class:`GoalSeeker`).
         planner_samples: sampled graphs per Monte Carlo plan.
         min_prob: the planner ignores successors rarer than this (see
-            :class:`~acstate_wrapper.planner.Planner`).
+            :class:`~acstate_wrapper.planning.planner.Planner`).
         seed: seeds the env, the policy and the training.
         train: training settings for each fit (validation on five time blocks, so the
             newest, least explored data is also trained on).
@@ -584,7 +584,7 @@ def run_exploration(
     the chosen policy side by side (``visitation.png``).
     """
     from acstate_wrapper.data import collect_random
-    from acstate_wrapper.discovery import make_env
+    from acstate_wrapper.jobs.discover import make_env
 
     config = config or ExploreConfig()
     env_kwargs = dict(env_kwargs or {})
@@ -610,7 +610,7 @@ def _write_outputs(
     walk: Trajectory,
 ) -> None:
     from acstate_wrapper.checkpoint import save_model
-    from acstate_wrapper.plots import plot_exploration, plot_visitation
+    from acstate_wrapper.jobs.plots import plot_exploration, plot_visitation
 
     out.mkdir(parents=True, exist_ok=True)
     save_model(

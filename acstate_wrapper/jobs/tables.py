@@ -42,11 +42,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from acstate_wrapper.bottleneck import BottleneckConfig
 from acstate_wrapper.data import Trajectory, collect_random
-from acstate_wrapper.discovery import HELD_OUT_SEED_OFFSET, collect_runs, make_env, score
-from acstate_wrapper.encoders import EncoderConfig
-from acstate_wrapper.exploration import ExploreConfig, ExploreReport, explore
+from acstate_wrapper.jobs.discover import HELD_OUT_SEED_OFFSET, collect_runs, make_env, score
+from acstate_wrapper.jobs.explore import ExploreConfig, ExploreReport, explore
+from acstate_wrapper.jobs.plots import plot_cooccurrences, plot_image_grid
 from acstate_wrapper.metrics import (
     DiscoveryMetrics,
     code_mean_observations,
@@ -55,9 +54,10 @@ from acstate_wrapper.metrics import (
     exo_probe_accuracy,
     reconstruction_error,
 )
-from acstate_wrapper.objectives import get_objective
-from acstate_wrapper.plots import plot_cooccurrences, plot_image_grid
-from acstate_wrapper.training import TrainConfig, TrainResult, train
+from acstate_wrapper.nn.bottleneck import BottleneckConfig
+from acstate_wrapper.nn.encoders import EncoderConfig
+from acstate_wrapper.training.objectives import get_objective
+from acstate_wrapper.training.trainer import TrainConfig, TrainResult, train
 
 DEFAULT_OUT = Path("benchmarks/results")
 

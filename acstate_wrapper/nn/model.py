@@ -2,7 +2,7 @@
 
 ``f(x)`` is the discrete code; the multi-step inverse head predicts the first action
 ``a_t`` from ``(f(x_t), f(x_{t+k}), k)``. A baseline objective's own head (decoder,
-forward model, contrastive projection; see :mod:`acstate_wrapper.heads`) is built from
+forward model, contrastive projection; see :mod:`acstate_wrapper.nn.heads`) is built from
 ``ModelConfig.head``. Only torch is imported here: the model knows nothing of
 environments or Stable-Baselines3.
 """
@@ -15,14 +15,14 @@ import numpy as np
 import torch
 from torch import nn
 
-from acstate_wrapper.bottleneck import (
+from acstate_wrapper.nn.bottleneck import (
     BottleneckConfig,
     GaussianBottleneck,
     Quantized,
     build_quantizer,
 )
-from acstate_wrapper.encoders import EncoderConfig, TileTokenEncoder, build_encoder
-from acstate_wrapper.heads import build_head
+from acstate_wrapper.nn.encoders import EncoderConfig, TileTokenEncoder, build_encoder
+from acstate_wrapper.nn.heads import build_head
 
 
 @dataclass(frozen=True)
@@ -30,7 +30,7 @@ class ModelConfig:
     """Everything needed to rebuild a model: observation format, actions, architecture.
 
     ``head`` names a baseline objective's extra head (one of
-    :data:`acstate_wrapper.heads.HEAD_KINDS`), or None for AC-State's inverse head alone.
+    :data:`acstate_wrapper.nn.heads.HEAD_KINDS`), or None for AC-State's inverse head alone.
     """
 
     obs_shape: tuple[int, ...]

@@ -1,8 +1,8 @@
 """A tabular agent that plans on the latent MDP of a trained encoder.
 
 Given an encoder (observation -> discrete code), :class:`TabularPlannerAgent` fills a
-:class:`~acstate_wrapper.latent_mdp.LatentMDP` from the transitions it collects, then
-acts either towards a goal (closed-loop shortest paths, :class:`~acstate_wrapper.planner.Planner`)
+:class:`~acstate_wrapper.planning.latent_mdp.LatentMDP` from the transitions it collects, then
+acts either towards a goal (closed-loop shortest paths, :class:`~acstate_wrapper.planning.planner.Planner`)
 or to maximise reward (value iteration on the learned model). Its ``learn`` /
 ``predict`` / ``save`` / ``load`` methods follow Stable-Baselines3, without depending on it.
 
@@ -39,9 +39,9 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
-from acstate_wrapper.exploration import GoalSeeker
-from acstate_wrapper.latent_mdp import LatentMDP
-from acstate_wrapper.planner import Planner
+from acstate_wrapper.jobs.explore import GoalSeeker
+from acstate_wrapper.planning.latent_mdp import LatentMDP
+from acstate_wrapper.planning.planner import Planner
 
 EXPLORATION = ("random", "goals")
 FORMAT_VERSION = 1
@@ -67,7 +67,7 @@ class TabularPlannerAgent:
         method: the planner's method, ``"monte_carlo"`` or ``"neg_log_prob"``.
         n_samples: sampled graphs per plan for ``"monte_carlo"``.
         min_prob: the planner ignores successors rarer than this (see
-            :class:`~acstate_wrapper.planner.Planner`); ``0.1`` helps noisy encoders.
+            :class:`~acstate_wrapper.planning.planner.Planner`); ``0.1`` helps noisy encoders.
         gamma: discount for value iteration in reward mode.
         observation_shape: the shape of one observation, to tell single observations from
             batches in :meth:`predict`; :meth:`learn` records it from the env.
@@ -146,7 +146,7 @@ class TabularPlannerAgent:
                 afterwards. ``"goals"``: the paper's planning policy with this fixed
                 encoder: pick a reachable goal code with probability proportional to
                 ``1 / visits`` and plan towards it, with one uniformly random action per
-                goal (:class:`~acstate_wrapper.exploration.GoalSeeker`). It encodes
+                goal (:class:`~acstate_wrapper.jobs.explore.GoalSeeker`). It encodes
                 every step.
 
         Returns:

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 if TYPE_CHECKING:
-    from exo_envs.distractors import Distractor
+    from exo_envs.arm.distractors import Distractor
 
 CAMERAS = ("front", "top", "both")
 """Values of the ``camera`` argument; ``"both"`` puts the front and top views side by side."""

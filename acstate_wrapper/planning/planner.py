@@ -1,4 +1,4 @@
-"""Shortest paths to a goal code over a learned :class:`~acstate_wrapper.latent_mdp.LatentMDP`.
+"""Shortest paths to a goal code over a learned :class:`~acstate_wrapper.planning.latent_mdp.LatentMDP`.
 
 Transitions estimated from an imperfect encoder are stochastic even when the true
 endogenous dynamics are deterministic, so the planner must cope with ``T(c' | c, a)``
@@ -27,7 +27,7 @@ each step. :func:`sample_goal` is the exploration rule that picks rarely visited
 
 Example:
     >>> import numpy as np
-    >>> from acstate_wrapper.latent_mdp import LatentMDP
+    >>> from acstate_wrapper.planning.latent_mdp import LatentMDP
     >>> # a corridor 0 - 1 - 2 - 3: action 0 moves left, action 1 moves right
     >>> codes = np.array([0, 1, 2, 3, 2, 1, 0])
     >>> actions = np.array([1, 1, 1, 0, 0, 0])
@@ -45,7 +45,7 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse import csgraph
 
-from acstate_wrapper.latent_mdp import LatentMDP
+from acstate_wrapper.planning.latent_mdp import LatentMDP
 
 METHODS = ("monte_carlo", "neg_log_prob")
 

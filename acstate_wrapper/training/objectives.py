@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import torch
 import torch.nn.functional as F
 
-from acstate_wrapper.model import ACStateModel, Encoded
+from acstate_wrapper.nn.model import ACStateModel, Encoded
 
 
 @dataclass
@@ -188,7 +188,7 @@ def _head(model: ACStateModel, kind: str) -> torch.nn.Module:
     if model.config.head != kind:
         raise ValueError(
             f"this objective needs a model built with ModelConfig(head={kind!r}), got "
-            f"head={model.config.head!r}; train with acstate_wrapper.discovery.fit, which builds it"
+            f"head={model.config.head!r}; train with acstate_wrapper.jobs.discover.fit, which builds it"
         )
     assert model.head is not None
     return model.head
@@ -198,7 +198,7 @@ def _require_one_step(batch: PairBatch, name: str) -> None:
     if bool((batch.k != 1).any()):
         raise ValueError(
             f"the {name!r} objective trains on one-step pairs only; set TrainConfig(max_k=1) "
-            "(acstate_wrapper.discovery.fit does)"
+            "(acstate_wrapper.jobs.discover.fit does)"
         )
 
 
@@ -240,7 +240,7 @@ class ObjectiveSpec:
     Attributes:
         loss: ``loss(model, batch) -> terms``.
         summary: one line for ``--help`` and tables.
-        head: the :data:`~acstate_wrapper.heads.HEAD_KINDS` entry the model needs, or None.
+        head: the :data:`~acstate_wrapper.nn.heads.HEAD_KINDS` entry the model needs, or None.
         max_k: the largest horizon the loss accepts (None: any).
         label: the method's name in the paper's tables.
         reads_observations: the loss reads raw observations (reconstruction targets,

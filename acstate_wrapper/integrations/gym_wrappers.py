@@ -20,7 +20,7 @@ This is the only module of the package that imports Stable-Baselines3.
 
 Example:
     >>> import gymnasium as gym, exo_envs
-    >>> from acstate_wrapper.bottleneck import BottleneckConfig
+    >>> from acstate_wrapper.nn.bottleneck import BottleneckConfig
     >>> env = gym.make("ExoEnvs/NineMaze-v0", obs_type="grid", num_exo=1)
     >>> config = TrainConfig(steps=100, batch_size=64, max_k=4, num_threads=1,
     ...                      bottleneck=BottleneckConfig(n_codes=16))  # tiny, for speed
@@ -53,8 +53,8 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepR
 
 from acstate_wrapper.checkpoint import CheckpointError, load_model, save_model
 from acstate_wrapper.data import collect_random
-from acstate_wrapper.model import ACStateModel, CodeMemo
-from acstate_wrapper.training import TrainConfig, train
+from acstate_wrapper.nn.model import ACStateModel, CodeMemo
+from acstate_wrapper.training.trainer import TrainConfig, train
 
 __all__ = [
     "ACStateFeaturesExtractor",

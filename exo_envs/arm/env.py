@@ -15,9 +15,9 @@ from typing import Any, SupportsFloat
 import numpy as np
 from gymnasium import spaces
 
-from exo_envs.arm_render import CAMERAS, MIN_IMAGE_SIZE, ArmRenderer
+from exo_envs.arm.distractors import DISTRACTORS, DistractorSpec, make_distractors
+from exo_envs.arm.render import CAMERAS, MIN_IMAGE_SIZE, ArmRenderer
 from exo_envs.core import ExoBMDPEnv
-from exo_envs.distractors import DISTRACTORS, DistractorSpec, make_distractors
 
 GRID_SIDE = 3
 NUM_CELLS = GRID_SIDE * GRID_SIDE
@@ -58,7 +58,7 @@ class DistractorArmConfig:
             grid) or ``"both"`` (front left, top right, like the paper's appended images).
         distractors: names of the distractors to switch on (default: all; ``[]``: a clean
             scene), or a dict from name to parameter overrides (``{"tv": {"video": "a.mp4"}}``).
-            Names and parameters: ``exo_envs.distractors.DISTRACTORS[name].params``.
+            Names and parameters: ``exo_envs.arm.distractors.DISTRACTORS[name].params``.
         distractor_shift_step: from this many steps after ``reset`` on, distractors are
             moved or removed (each class's ``shift`` says how); ``None``: never.
         start: the arm's start cell; ``None`` draws one uniformly at reset (never the goal).
@@ -99,7 +99,7 @@ class DistractorArmEnv(ExoBMDPEnv[np.ndarray]):
     reachable from 3 but not from 5).
 
     Around the arm, temporally correlated distractors that no action affects (see
-    :mod:`exo_envs.distractors`): a TV playing a looping video, a colour-changing lamp,
+    :mod:`exo_envs.arm.distractors`): a TV playing a looping video, a colour-changing lamp,
     flashing streamer lights, drinking-bird toys, people walking behind the bench,
     lighting changes and camera jitter. ``distractor_shift_step`` moves or removes
     them part-way, as the paper did for the last half hour of six.

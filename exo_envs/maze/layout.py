@@ -29,10 +29,7 @@ from functools import cached_property
 
 import numpy as np
 
-MOVE_UP, MOVE_DOWN, MOVE_LEFT, MOVE_RIGHT = 0, 1, 2, 3
-MOVE_NAMES = ("up", "down", "left", "right")
-MOVE_DELTAS = np.array([(-1, 0), (1, 0), (0, -1), (0, 1)], dtype=np.int64)
-NUM_MOVES = len(MOVE_NAMES)
+from exo_envs.grid import MOVE_DELTAS, NUM_MOVES
 
 
 @dataclass(frozen=True, eq=False)
@@ -366,14 +363,3 @@ def nine_mazes() -> list[MazeLayout]:
 LAYOUTS = {"four_rooms": four_rooms, "nine_mazes": nine_mazes}
 """Named layout families: each maps to a function returning one layout or a list of them."""
 
-
-def reachable_states(table: np.ndarray, start: int) -> np.ndarray:
-    """Sorted ids of the states reachable from ``start`` under ``table[state, action]``."""
-    seen = np.zeros(len(table), dtype=bool)
-    seen[start] = True
-    frontier = np.array([start])
-    while frontier.size:
-        successors = np.unique(table[frontier].ravel())
-        frontier = successors[~seen[successors]]
-        seen[frontier] = True
-    return np.flatnonzero(seen)

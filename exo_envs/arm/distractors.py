@@ -40,7 +40,7 @@ from typing import Any, ClassVar
 import cv2
 import numpy as np
 
-from exo_envs.arm_render import BENCH_RGB, SHIFT, WALL_RGB, WALL_Y, Camera, Sprite, fixed
+from exo_envs.arm.render import BENCH_RGB, SHIFT, WALL_RGB, WALL_Y, Camera, Sprite, fixed
 
 ParamValue = float | int | str | None
 MAX_VIDEO_FRAMES = 300

@@ -14,7 +14,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from exo_envs.maze import MazeLayout
+from exo_envs.maze.layout import MazeLayout
 
 FLOOR_RGB = (236, 236, 228)
 WALL_RGB = (52, 56, 68)
@@ -77,7 +77,7 @@ class MazeRenderer:
     """Renders a row of mazes, one agent each, as pixels or as an integer grid.
 
     Example:
-        >>> from exo_envs.maze import four_rooms
+        >>> from exo_envs.maze.layout import four_rooms
         >>> renderer = MazeRenderer([four_rooms()] * 3, tile_size=40)
         >>> renderer.pixels(np.array([0, 5, 67])).shape
         (40, 120, 3)

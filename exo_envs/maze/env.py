@@ -17,8 +17,9 @@ import numpy as np
 from gymnasium import spaces
 
 from exo_envs.core import ExoBMDPEnv
-from exo_envs.maze import LAYOUTS, MOVE_NAMES, NUM_MOVES, MazeLayout
-from exo_envs.maze_render import MazeRenderer
+from exo_envs.grid import MOVE_NAMES, NUM_MOVES
+from exo_envs.maze.layout import LAYOUTS, MazeLayout
+from exo_envs.maze.render import MazeRenderer
 
 OBS_TYPES = ("pixels", "grid")
 EXO_BLOCK = 1024
@@ -299,7 +300,7 @@ class NineMazeEnv(MultiMazeEnv):
     random in their own mazes; with 3,000 random-policy samples AC-State recovers the
     controlled agent's cell and ignores the rest. Defaults: ``layout="nine_mazes"``,
     80x80 tiles (observation ``uint8[80, 720, 3]``), 4 move actions, random start.
-    The layouts are fixed (:data:`exo_envs.maze.NINE_MAZE_DRAWINGS`).
+    The layouts are fixed (:data:`exo_envs.maze.layout.NINE_MAZE_DRAWINGS`).
     """
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:

@@ -23,11 +23,11 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from acstate_wrapper.bottleneck import BottleneckConfig, codebook_stats
 from acstate_wrapper.data import Trajectory, eligible_steps, sample_pairs
-from acstate_wrapper.encoders import EncoderConfig
-from acstate_wrapper.model import ACStateModel, ModelConfig
-from acstate_wrapper.objectives import PairBatch, encode_pair, get_objective, per_token_nll
+from acstate_wrapper.nn.bottleneck import BottleneckConfig, codebook_stats
+from acstate_wrapper.nn.encoders import EncoderConfig
+from acstate_wrapper.nn.model import ACStateModel, ModelConfig
+from acstate_wrapper.training.objectives import PairBatch, encode_pair, get_objective, per_token_nll
 
 GATE_TEMPERATURE = 0.02
 """Nats: a tile whose held-out loss is 0.1 below another's gets ~150x its weight."""
@@ -42,7 +42,7 @@ class TrainConfig:
     """How to train (every field has a default that works on the built-in envs).
 
     Attributes:
-        objective: a name from :data:`acstate_wrapper.objectives.OBJECTIVES`.
+        objective: a name from :data:`acstate_wrapper.training.objectives.OBJECTIVES`.
         max_k: the largest horizon ``K`` of the multi-step inverse model; near the
             diameter of the endogenous state space is a good choice.
         steps: gradient steps at most.
