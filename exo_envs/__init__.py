@@ -40,7 +40,21 @@ _LAZY: dict[str, str] = {
     "ResetMazeEnv": "exo_envs.maze.env",
 }
 
-__all__ = [*sorted(_LAZY), "ENV_SPECS", "register_envs"]
+__all__ = [
+    "ENV_SPECS",
+    "DistractorArmConfig",
+    "DistractorArmEnv",
+    "ExoBMDPEnv",
+    "HouseLayout",
+    "HouseNavConfig",
+    "HouseNavEnv",
+    "MazeLayout",
+    "MultiMazeConfig",
+    "MultiMazeEnv",
+    "NineMazeEnv",
+    "ResetMazeEnv",
+    "register_envs",
+]
 
 
 def __getattr__(name: str) -> Any:

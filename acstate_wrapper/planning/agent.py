@@ -1,9 +1,10 @@
 """A tabular agent that plans on the latent MDP of a trained encoder.
 
 Given an encoder (observation -> discrete code), :class:`TabularPlannerAgent` fills a
-:class:`~acstate_wrapper.planning.latent_mdp.LatentMDP` from the transitions it collects, then
-acts either towards a goal (closed-loop shortest paths, :class:`~acstate_wrapper.planning.planner.Planner`)
-or to maximise reward (value iteration on the learned model). Its ``learn`` /
+:class:`~acstate_wrapper.planning.latent_mdp.LatentMDP` from the transitions it collects,
+then acts either towards a goal (closed-loop shortest paths,
+:class:`~acstate_wrapper.planning.planner.Planner`) or to maximise reward (value iteration
+on the learned model). Its ``learn`` /
 ``predict`` / ``save`` / ``load`` methods follow Stable-Baselines3, without depending on it.
 
 An *encoder* is any object with ``n_codes: int`` and

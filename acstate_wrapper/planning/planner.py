@@ -1,4 +1,4 @@
-"""Shortest paths to a goal code over a learned :class:`~acstate_wrapper.planning.latent_mdp.LatentMDP`.
+"""Shortest paths to a goal code over a learned latent MDP (:mod:`.latent_mdp`).
 
 Transitions estimated from an imperfect encoder are stochastic even when the true
 endogenous dynamics are deterministic, so the planner must cope with ``T(c' | c, a)``

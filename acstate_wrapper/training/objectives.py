@@ -188,7 +188,7 @@ def _head(model: ACStateModel, kind: str) -> torch.nn.Module:
     if model.config.head != kind:
         raise ValueError(
             f"this objective needs a model built with ModelConfig(head={kind!r}), got "
-            f"head={model.config.head!r}; train with acstate_wrapper.jobs.discover.fit, which builds it"
+            f"head={model.config.head!r}; acstate_wrapper.training.train builds it"
         )
     assert model.head is not None
     return model.head

@@ -362,4 +362,3 @@ def nine_mazes() -> list[MazeLayout]:
 
 LAYOUTS = {"four_rooms": four_rooms, "nine_mazes": nine_mazes}
 """Named layout families: each maps to a function returning one layout or a list of them."""
-
