@@ -27,8 +27,8 @@ import torch
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import exo_envs  # noqa: F401  (registers the envs)
+from acstate_wrapper import VecACStateObservation
 from acstate_wrapper.checkpoint import save_model
-from acstate_wrapper.integrations.gym_wrappers import VecACStateObservation
 from acstate_wrapper.nn.model import ACStateModel, ModelConfig
 
 CASES = [

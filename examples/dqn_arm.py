@@ -24,7 +24,7 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.env_util import make_vec_env
 
 import exo_envs  # noqa: F401  (registers the envs)
-from acstate_wrapper.integrations.gym_wrappers import ACStateObservation, VecACStateObservation
+from acstate_wrapper import ACStateObservation, VecACStateObservation
 from acstate_wrapper.jobs.tables import ARM_FULL, ARM_TRAIN
 
 ENV_ID = "ExoEnvs/DistractorArmGoal-v0"

@@ -26,8 +26,8 @@ from minigrid.wrappers import ImgObsWrapper, RGBImgObsWrapper
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 
+from acstate_wrapper import ACStateObservation
 from acstate_wrapper.data import collect_random
-from acstate_wrapper.integrations.gym_wrappers import ACStateObservation
 from acstate_wrapper.metrics import code_to_ground, ground_state_accuracy
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.training.trainer import TrainConfig

@@ -36,8 +36,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 
 import exo_envs  # noqa: F401  (registers the envs)
+from acstate_wrapper import ACStateObservation
 from acstate_wrapper.data import collect_random
-from acstate_wrapper.integrations.gym_wrappers import ACStateObservation
 from acstate_wrapper.metrics import code_to_ground, ground_state_accuracy
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.training.trainer import TrainConfig

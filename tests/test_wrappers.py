@@ -18,8 +18,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import exo_envs  # noqa: F401  (registers the envs)
-from acstate_wrapper.checkpoint import CheckpointError, save_model
-from acstate_wrapper.integrations.gym_wrappers import (
+from acstate_wrapper import (
     ACStateFeaturesExtractor,
     ACStateObservation,
     ACStateVectorObservation,
@@ -27,6 +26,7 @@ from acstate_wrapper.integrations.gym_wrappers import (
     VecACStateObservation,
     pretrain_encoder,
 )
+from acstate_wrapper.checkpoint import CheckpointError, save_model
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.nn.model import ACStateModel, ModelConfig
 from acstate_wrapper.training.trainer import TrainConfig

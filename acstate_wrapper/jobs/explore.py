@@ -45,7 +45,8 @@ from acstate_wrapper.metrics import (
     cooccurrence,
     evaluate_codes,
 )
-from acstate_wrapper.nn.model import ACStateModel, CodeMemo
+from acstate_wrapper.nn.code_memo import CodeMemo
+from acstate_wrapper.nn.model import ACStateModel
 from acstate_wrapper.planning.latent_mdp import LatentMDP
 from acstate_wrapper.planning.planner import Planner, sample_goal
 from acstate_wrapper.training.trainer import MemorisationWarning, TrainConfig, train

@@ -304,6 +304,14 @@ class TileTokenEncoder(_Scaled):
         weights = torch.softmax(self.gate_logits, dim=0)
         return weights.masked_fill(weights < MIN_TOKEN_WEIGHT, 0.0)
 
+    def code_columns(self) -> slice | None:
+        """The observation columns (axis 2) that the code depends on: the selected tile's,
+        or None while tokens mix across tiles (then every column matters)."""
+        if self.token_mixing:
+            return None
+        start = self.selected_token() * self.tile_width
+        return slice(start, start + self.tile_width)
+
     def selected_token(self) -> int:
         """Index of the tile whose code is the observation's code."""
         return int(self.gate_logits.argmax())

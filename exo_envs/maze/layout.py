@@ -17,6 +17,7 @@ Example:
     >>> layout = MazeLayout.from_cells(["#####", "#...#", "#.#.#", "#####"])
     >>> layout.num_states, layout.state_of(1, 1)
     (5, 0)
+    >>> from exo_envs.grid import MOVE_RIGHT
     >>> int(layout.transition_table()[0, MOVE_RIGHT])  # (1,1) -> (1,2)
     1
 """

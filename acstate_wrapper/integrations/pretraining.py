@@ -1,0 +1,93 @@
+"""Pretraining on wrap: random steps in a copy of the env, then an encoder trained and saved."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import tempfile
+from pathlib import Path
+
+import gymnasium as gym
+from gymnasium import spaces
+
+from acstate_wrapper.checkpoint import save_model
+from acstate_wrapper.data import collect_random
+from acstate_wrapper.integrations.encoder_source import PathLike
+from acstate_wrapper.training.trainer import TrainConfig, train
+
+
+def _env_copy(env: gym.Env) -> gym.Env:
+    """A fresh env like ``env`` (from its spec when that rebuilds it, else a deep copy)."""
+    if env.spec is not None:
+        try:
+            twin = gym.make(env.spec)
+        except (gym.error.Error, TypeError, ValueError, AttributeError, ModuleNotFoundError):
+            twin = None  # a wrapper that does not record its arguments, for example
+        if twin is not None and twin.observation_space == env.observation_space:
+            return twin
+    return copy.deepcopy(env)
+
+
+def pretrain_encoder(
+    env: gym.Env,
+    n_steps: int,
+    config: TrainConfig | None = None,
+    seed: int = 0,
+    save_dir: PathLike | None = None,
+    progress: bool = True,
+) -> Path:
+    """Collect ``n_steps`` uniformly random steps in a copy of ``env``, train, save.
+
+    ``env`` itself is not stepped or reset. The result is deterministic under ``seed``
+    (collection) and ``config.seed`` (training).
+
+    Args:
+        env: any Gymnasium env with a ``Discrete`` action space and ``Box`` observations.
+        n_steps: random-policy steps to collect (more than ``config.max_k``).
+        config: training settings; defaults to ``TrainConfig()``.
+        seed: seeds the copy's reset and the random actions.
+        save_dir: folder for the checkpoint; None makes a new temporary folder (kept, so
+            that pickled or subprocess copies of a wrapper can reload it).
+        progress: show progress bars for collection and training.
+
+    Returns:
+        The checkpoint folder (see :func:`acstate_wrapper.checkpoint.save_model`); its
+        ``config.json`` records the pretraining settings under ``extra["pretrain"]``.
+
+    Raises:
+        TypeError: the action space is not ``Discrete`` or the observations are not ``Box``.
+    """
+    if not isinstance(env.action_space, spaces.Discrete):
+        raise TypeError(
+            f"pretraining an AC-State encoder needs a Discrete action space (the inverse "
+            f"model predicts the action), got {env.action_space}; pass a checkpoint trained "
+            "elsewhere, or discretise the actions first (e.g. a gymnasium ActionWrapper)"
+        )
+    if not isinstance(env.observation_space, spaces.Box):
+        raise TypeError(
+            f"AC-State encodes Box observations, got {env.observation_space}; flatten or "
+            "select the image first (e.g. gymnasium.wrappers.FlattenObservation)"
+        )
+    config = config or TrainConfig()
+    twin = _env_copy(env)
+    try:
+        trajectory = collect_random(twin, n_steps, seed=seed, progress=progress)
+    finally:
+        twin.close()
+    result = train(trajectory, config, env.observation_space, progress=progress)
+    folder = Path(save_dir) if save_dir is not None else Path(tempfile.mkdtemp(prefix="acstate-"))
+    save_model(
+        result.model,
+        folder,
+        extra={
+            "pretrain": {
+                "env_id": env.spec.id if env.spec is not None else None,
+                "n_steps": n_steps,
+                "seed": seed,
+                "train_config": dataclasses.asdict(config),
+                "best_step": result.best_step,
+                "memorised": result.memorised,
+            }
+        },
+    )
+    return folder
