@@ -51,7 +51,8 @@ def _fixed_batch(trajectory: Trajectory, one_step: bool) -> PairBatch:
 @torch.no_grad()
 def _loss(model, name: str, batch: PairBatch) -> float:
     torch.manual_seed(0)  # the same augmentations for simclr before and after
-    return float(get_objective(name)(model.eval(), batch)["inverse"])
+    spec = get_objective(name)
+    return float(spec(model.eval(), batch)[spec.main_loss])
 
 
 @pytest.mark.parametrize("name", sorted(OBJECTIVES))

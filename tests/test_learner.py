@@ -16,7 +16,7 @@ from acstate_wrapper.data import Trajectory, collect_random, sample_pairs, segme
 from acstate_wrapper.jobs.discover import score
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.nn.encoders import MIN_TOKEN_WEIGHT, EncoderConfig, default_encoder_kind
-from acstate_wrapper.training import trainer as training
+from acstate_wrapper.training import pairs
 from acstate_wrapper.training.trainer import MemorisationWarning, TrainConfig, train
 
 SMALL = TrainConfig(steps=1500, max_k=8, eval_every=100, batch_size=128)
@@ -73,7 +73,7 @@ def test_cached_encoder_inputs_train_exactly_as_uncached(maze_data, monkeypatch)
     env, train_traj, test_traj = maze_data
     config = dataclasses.replace(SMALL, steps=300)
     cached = train(train_traj, config, env.observation_space, progress=False)
-    monkeypatch.setattr(training, "PREPARED_CACHE_BYTES", 0)
+    monkeypatch.setattr(pairs, "PREPARED_CACHE_BYTES", 0)
     uncached = train(train_traj, config, env.observation_space, progress=False)
     np.testing.assert_array_equal(
         cached.model.encode(test_traj.observations), uncached.model.encode(test_traj.observations)

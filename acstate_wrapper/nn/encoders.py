@@ -23,6 +23,10 @@ from torch import nn
 ENCODER_KINDS = ("mlp", "cnn", "tiles")
 
 
+GATE_TEMPERATURE = 0.02
+"""Nats: a tile whose held-out loss is 0.1 below another's gets ~150x its weight."""
+
+
 @dataclass(frozen=True)
 class EncoderConfig:
     """Architecture of the encoder.
@@ -311,6 +315,12 @@ class TileTokenEncoder(_Scaled):
             return None
         start = self.selected_token() * self.tile_width
         return slice(start, start + self.tile_width)
+
+    @torch.no_grad()
+    def point_gate(self, token_losses: torch.Tensor) -> None:
+        """Point the selection gate at the tiles with the lowest held-out loss
+        (``[n_tiles]``), sharpened by :data:`GATE_TEMPERATURE`."""
+        self.gate_logits.copy_(-(token_losses - token_losses.min()) / GATE_TEMPERATURE)
 
     def selected_token(self) -> int:
         """Index of the tile whose code is the observation's code."""

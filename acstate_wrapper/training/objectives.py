@@ -1,10 +1,11 @@
 """Training objectives: the AC-State multi-step inverse loss and the paper's baselines.
 
 An objective takes the model and a batch of pairs ``(x_t, x_{t+k}, a_t, k)`` and returns
-named loss terms: its main loss under ``"inverse"`` (the trainer validates on it) and
-the bottleneck terms ``"kl"`` and ``"commitment"`` on both ends; the trainer weighs the
-bottleneck terms and sums the rest. Every objective shares the encoder and bottleneck,
-so in the paper's tables only the objective differs:
+named loss terms: its main loss under its own name (``ObjectiveSpec.main_loss``:
+``"inverse"``, ``"reconstruction"``, ``"forward"`` or ``"contrastive"``; the trainer
+validates on it) and the bottleneck terms ``"kl"`` and ``"commitment"`` on both ends;
+the trainer weighs the bottleneck terms and sums the rest. Every objective shares the
+encoder and bottleneck, so in the paper's tables only the objective differs:
 
 * ``acstate``: multi-step inverse model, ``-log P(a_t | f(x_t), f(x_{t+k}), k)``;
 * ``one_step_inverse``: the same with ``k = 1`` only (merges states that look alike
@@ -80,7 +81,7 @@ def autoencoder(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor
         decoder(torch.cat([now.quantized.vectors, later.quantized.vectors])),
         decoder.target(torch.cat([batch.now, batch.later])),
     )
-    return {"inverse": token_average(model, error), **bottleneck_terms(now, later)}
+    return {"reconstruction": token_average(model, error), **bottleneck_terms(now, later)}
 
 
 def forward_model(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor]:
@@ -91,14 +92,14 @@ def forward_model(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tens
     error = _squared_error(
         decoder(now.quantized.vectors, batch.actions), decoder.target(batch.later)
     )
-    return {"inverse": token_average(model, error), **bottleneck_terms(now, later)}
+    return {"forward": token_average(model, error), **bottleneck_terms(now, later)}
 
 
 def temporal_contrastive(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor]:
     """InfoNCE: ``f(x_{t+k})`` is the positive of ``f(x_t)``, the batch's others negatives."""
     now, later = encode_pair(model, batch)
     loss = info_nce(model, now.quantized.vectors, later.quantized.vectors)
-    return {"inverse": loss, **bottleneck_terms(now, later)}
+    return {"contrastive": loss, **bottleneck_terms(now, later)}
 
 
 def simclr(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor]:
@@ -198,7 +199,7 @@ def _require_one_step(batch: PairBatch, name: str) -> None:
     if bool((batch.k != 1).any()):
         raise ValueError(
             f"the {name!r} objective trains on one-step pairs only; set TrainConfig(max_k=1) "
-            "(acstate_wrapper.jobs.discover.fit does)"
+            "(acstate_wrapper.training.train does)"
         )
 
 
@@ -245,6 +246,7 @@ class ObjectiveSpec:
         label: the method's name in the paper's tables.
         reads_observations: the loss reads raw observations (reconstruction targets,
             augmentations), so its batches cannot carry prepared encoder inputs.
+        main_loss: the name of the term that validation and early stopping follow.
     """
 
     loss: Objective = field(repr=False)
@@ -253,6 +255,7 @@ class ObjectiveSpec:
     max_k: int | None = None
     label: str = ""
     reads_observations: bool = False
+    main_loss: str = "inverse"
 
     def __call__(self, model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor]:
         return self.loss(model, batch)
@@ -271,6 +274,7 @@ OBJECTIVES: dict[str, ObjectiveSpec] = {
         head="decoder",
         label="Autoencoder",
         reads_observations=True,
+        main_loss="reconstruction",
     ),
     "forward": ObjectiveSpec(
         forward_model,
@@ -279,12 +283,14 @@ OBJECTIVES: dict[str, ObjectiveSpec] = {
         max_k=1,
         label="Forward Generative",
         reads_observations=True,
+        main_loss="forward",
     ),
     "contrastive": ObjectiveSpec(
         temporal_contrastive,
         "temporal InfoNCE between x_t and x_{t+k}",
         head="projection",
         label="Contrastive",
+        main_loss="contrastive",
     ),
     "simclr": ObjectiveSpec(
         simclr,
@@ -292,6 +298,7 @@ OBJECTIVES: dict[str, ObjectiveSpec] = {
         head="projection",
         label="SimCLR",
         reads_observations=True,
+        main_loss="contrastive",
     ),
 }
 """Objectives by name, selectable in :class:`~acstate_wrapper.training.TrainConfig`."""

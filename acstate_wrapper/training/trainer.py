@@ -13,9 +13,7 @@ grows past ``memorisation_gap`` nats, a :class:`MemorisationWarning` names the s
 
 from __future__ import annotations
 
-import copy
 import os
-import warnings
 from dataclasses import dataclass, field, replace
 
 import gymnasium as gym
@@ -23,18 +21,21 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from acstate_wrapper.data import Trajectory, eligible_steps, sample_pairs
+from acstate_wrapper.data import Trajectory, eligible_steps
 from acstate_wrapper.nn.bottleneck import BottleneckConfig, codebook_stats
 from acstate_wrapper.nn.encoders import EncoderConfig
 from acstate_wrapper.nn.model import ACStateModel, ModelConfig
-from acstate_wrapper.training.objectives import PairBatch, encode_pair, get_objective, per_token_nll
+from acstate_wrapper.training.evaluation import (
+    EarlyStopping,
+    HeldOutProbe,
+    MemorisationMonitor,
+    MemorisationWarning,
+)
+from acstate_wrapper.training.objectives import PairBatch, get_objective
+from acstate_wrapper.training.pairs import PairSource
+from acstate_wrapper.training.schedules import LinearRamp, SettleThenRate, UntilStep
 
-GATE_TEMPERATURE = 0.02
-"""Nats: a tile whose held-out loss is 0.1 below another's gets ~150x its weight."""
-
-
-class MemorisationWarning(UserWarning):
-    """The encoder fits the training block far better than the held-out block."""
+__all__ = ["MemorisationWarning", "TrainConfig", "TrainResult", "Trainer", "train"]
 
 
 @dataclass(frozen=True)
@@ -172,86 +173,6 @@ def model_config_for(
     )
 
 
-PREPARED_CACHE_BYTES = 1 << 30
-"""The most memory :class:`_PairSource` spends on prepared encoder inputs for one part."""
-
-
-class _PairSource:
-    """Pairs ``(x_t, x_{t+k}, a_t, k)`` from one part of the trajectory.
-
-    When the objective reads no raw observations, the encoder's parameter-free input
-    preparation (scaling, channels first, pooling image tiles) runs once over the part
-    and the batches carry its output (if it fits in :data:`PREPARED_CACHE_BYTES`): on
-    NineMaze pixels, preparing each batch afresh cost ten times the network's forward
-    and backward pass.
-    """
-
-    def __init__(self, part: Trajectory, model: ACStateModel, cache: bool) -> None:
-        self.part = part
-        self.inputs = _prepared_inputs(model, part.observations) if cache else None
-
-    def batch(self, t: np.ndarray, k: np.ndarray) -> PairBatch:
-        if self.inputs is None:
-            source = self.part.observations
-            now, later = torch.from_numpy(source[t]), torch.from_numpy(source[t + k])
-        else:
-            now, later = self.inputs[t], self.inputs[t + k]
-        return PairBatch(
-            now=now,
-            later=later,
-            actions=torch.from_numpy(self.part.actions[t]),
-            k=torch.from_numpy(k),
-            prepared=self.prepared,
-        )
-
-    def sample(self, n_pairs: int, max_k: int, rng: np.random.Generator) -> PairBatch:
-        return self.batch(*sample_pairs(self.part, n_pairs, max_k, rng))
-
-    def spread_sample(self, n_sample: int = 4096, raw: bool = False) -> torch.Tensor:
-        """Encoder inputs (prepared when :attr:`prepared`, raw observations with ``raw``) of
-        up to ``n_sample`` evenly spaced random-action steps."""
-        steps = eligible_steps(self.part)
-        index = steps[np.linspace(0, len(steps) - 1, min(n_sample, len(steps))).astype(np.int64)]
-        if self.inputs is None or raw:
-            return torch.from_numpy(self.part.observations[index])
-        return self.inputs[index]
-
-    @property
-    def prepared(self) -> bool:
-        """Whether batches carry prepared encoder inputs rather than raw observations."""
-        return self.inputs is not None
-
-
-@torch.no_grad()
-def _prepared_inputs(
-    model: ACStateModel, observations: np.ndarray, chunk: int = 256
-) -> torch.Tensor | None:
-    """``model.encoder.prepared`` of every observation, or None if over the budget."""
-    first = model.encoder.prepared(torch.from_numpy(observations[:1]))
-    if first.numel() * first.element_size() * len(observations) > PREPARED_CACHE_BYTES:
-        return None
-    inputs = torch.empty((len(observations), *first.shape[1:]), dtype=first.dtype)
-    for start in range(0, len(observations), chunk):
-        rows = torch.from_numpy(observations[start : start + chunk])
-        inputs[start : start + chunk] = model.encoder.prepared(rows)
-    return inputs
-
-
-def _training_batch(
-    pairs: _PairSource, config: TrainConfig, quantising: bool, rng: np.random.Generator
-) -> PairBatch:
-    """Pairs with ``k <= warmup_k`` while warming up (their inverse signal is the
-    strongest); once quantising, ``short_k_fraction`` of them still are, the rest reach
-    ``max_k``."""
-    short_k = min(config.max_k, config.warmup_k)
-    n_short = config.batch_size
-    if quantising:
-        n_short = round(config.batch_size * config.short_k_fraction)
-    t_short, k_short = sample_pairs(pairs.part, n_short, short_k, rng)
-    t_long, k_long = sample_pairs(pairs.part, config.batch_size - n_short, config.max_k, rng)
-    return pairs.batch(np.concatenate([t_short, t_long]), np.concatenate([k_short, k_long]))
-
-
 def _optimiser(model: ACStateModel, lr: float) -> torch.optim.Adam:
     """Adam with the encoder and Gaussian bottleneck in group 0 (their rate changes once
     quantising, see :class:`TrainConfig`) and the inverse head in group 1."""
@@ -261,65 +182,208 @@ def _optimiser(model: ACStateModel, lr: float) -> torch.optim.Adam:
     return torch.optim.Adam([{"params": encoder}, {"params": rest}], lr=lr)
 
 
-def _warm_up_done(model: ACStateModel, step: int, config: TrainConfig) -> bool:
-    """Quantise once ``quantize_after`` has passed and, for tile tokens, the selection
-    gate has settled on one tile (weight above 0.9), or at the latest at half-way."""
-    if step <= config.quantize_after * config.steps:
-        return False
-    if model.tokenised and step <= 0.5 * config.steps:
-        return float(model.encoder.token_weights().detach().max()) > 0.9
-    return True
+def _check_trajectory(trajectory: Trajectory, config: TrainConfig) -> None:
+    if len(trajectory) < config.max_k + 1:
+        raise ValueError(
+            f"the trajectory has {len(trajectory)} steps, fewer than max_k + 1 = "
+            f"{config.max_k + 1}; collect more steps or lower max_k"
+        )
+    observations = trajectory.observations
+    if observations.dtype.kind == "f" and not np.isfinite(observations).all():
+        raise ValueError(
+            "the trajectory's observations contain NaN or inf; clean them before training "
+            "(an encoder trained on them would be garbage)"
+        )
 
 
-@torch.no_grad()
-def _start_quantising(model: ACStateModel, pairs: _PairSource) -> None:
-    """Initialise the codebook from k-means on features of evenly spaced steps.
+class Trainer:
+    """One training run, phase by phase (see the module docstring and :class:`TrainConfig`).
 
-    From raw observations: a CNN reads its cached (contiguous) inputs and its
-    channels-last ones from raw frames with differences of 1e-8, which k-means would carry
-    into different codebooks than the measured benchmarks started from.
+    * **warm-up**: the encoder learns without quantisation from short horizons; the tile
+      selection gate follows the tiles' held-out losses;
+    * **codebook start**: k-means on the learned features, once the warm-up has passed
+      and the gate has settled (:meth:`_warm_up_done`);
+    * **settle**: the encoder is frozen while the inverse head adapts to the codes;
+    * **refine**: the KL weight ramps up, horizons reach ``max_k``, close codes merge at
+      each validation, early stopping keeps the best checkpoint and the memorisation
+      monitor compares held-out and training losses.
     """
-    model.eval()
-    features = model.features(pairs.spread_sample(raw=True))
-    model.quantizer.initialise(features)
-    model.train()
-
-
-class _Evaluator:
-    """Inverse loss on a fixed set of pairs, in evaluation mode (codes without noise)."""
 
     def __init__(
-        self, pairs: _PairSource, max_k: int, n_pairs: int, seed: int, warmup_k: int = 4
+        self,
+        trajectory: Trajectory,
+        config: TrainConfig,
+        observation_space: gym.spaces.Space | None = None,
+        model: ACStateModel | None = None,
     ) -> None:
-        rng = np.random.default_rng(seed)
-        self.batch = pairs.sample(n_pairs, max_k, rng)
-        self.short = pairs.sample(n_pairs, min(warmup_k, max_k), rng)
+        self.config = config = for_objective(config)
+        self.objective = get_objective(config.objective)
+        _check_trajectory(trajectory, config)
+        train_part, val_part = trajectory.split(config.val_fraction, config.val_blocks)
+        eligible_steps(train_part)
+        eligible_steps(val_part)
+        torch.set_num_threads(config.num_threads or default_num_threads())
+        torch.manual_seed(config.seed)
+        self.rng = np.random.default_rng(config.seed)
+        fresh = model is None
+        if model is None:
+            model = ACStateModel(model_config_for(trajectory, config, observation_space))
+        elif model.config.obs_shape != trajectory.obs_shape:
+            raise ValueError(
+                f"warm-start model expects observations {model.config.obs_shape}, the "
+                f"trajectory has {trajectory.obs_shape}"
+            )
+        self.model = model.train()
+        self.optimiser = _optimiser(model, config.lr)
+        cache = not self.objective.reads_observations
+        self.train_pairs = PairSource(train_part, model, cache)
+        val_pairs = PairSource(val_part, model, cache)
+        if fresh:
+            model.encoder.fit_statistics(
+                self.train_pairs.spread_sample(), self.train_pairs.prepared
+            )
+        n_eval = min(2048, max(256, len(eligible_steps(val_part))))
+        self.val_probe = HeldOutProbe(
+            val_pairs, config.max_k, n_eval, config.seed + 1, config.warmup_k
+        )
+        self.train_probe = HeldOutProbe(self.train_pairs, config.max_k, n_eval, config.seed + 2)
+        self.stopping = EarlyStopping(model, config.patience)
+        self.memorisation = MemorisationMonitor(config.memorisation_gap)
+        self.restarts = UntilStep(config.restart_until * config.steps)
+        self.history: list[dict[str, float]] = []
+        self.running_loss = 0.0
+        self._quantising_from(0)  # a warm-started model is quantising already
+
+    # ------------------------------------------------------------ schedules
+    def _quantising_from(self, step: int) -> None:
+        """The schedules that start with the codebook: the KL ramp and the encoder's rate."""
+        config = self.config
+        self.kl_ramp = LinearRamp(step, config.kl_warmup * config.steps)
+        self.encoder_lr = SettleThenRate(
+            step, config.settle * config.steps, config.lr * config.finetune_lr
+        )
+
+    @property
+    def quantising(self) -> bool:
+        return bool(self.model.quantizer.initialised)
+
+    # ------------------------------------------------------------ the loop
+    def run(self, progress: bool = True) -> TrainResult:
+        """Train until ``config.steps`` or early stopping; return the best checkpoint."""
+        config = self.config
+        bar = tqdm(range(1, config.steps + 1), desc="training", disable=not progress, leave=False)
+        for step in bar:
+            self._begin_step(step)
+            self._gradient_step(step)
+            if step % config.eval_every and step != config.steps:
+                continue
+            if not self.quantising:
+                if self.model.tokenised:
+                    self.model.encoder.point_gate(self.val_probe.token_losses(self.model))
+                continue
+            record = self._validate(step)
+            bar.set_postfix(
+                train=f"{record['train_eval_loss']:.3f}",
+                val=f"{record['val_loss']:.3f}",
+                codes=record["codes_used"],
+            )
+            if self.stopping.should_stop:
+                break
+        bar.close()
+        self.stopping.restore_best(self.model)
+        self.model.eval()
+        return TrainResult(
+            model=self.model,
+            history=self.history,
+            best_step=self.stopping.best_step,
+            memorised=self.memorisation.memorised,
+        )
+
+    def _begin_step(self, step: int) -> None:
+        """Restart window, codebook start and the encoder's learning rate at ``step``."""
+        self.model.quantizer.restarts_enabled = self.restarts(step)
+        if not self.quantising and self._warm_up_done(step):
+            self._start_codebook()
+            self._quantising_from(step)
+        if self.quantising:
+            self.optimiser.param_groups[0]["lr"] = self.encoder_lr(step)
+
+    def _warm_up_done(self, step: int) -> bool:
+        """Quantise once ``quantize_after`` has passed and, for tile tokens, the selection
+        gate has settled on one tile (weight above 0.9), or at the latest at half-way."""
+        config = self.config
+        if step <= config.quantize_after * config.steps:
+            return False
+        if self.model.tokenised and step <= 0.5 * config.steps:
+            return float(self.model.encoder.token_weights().detach().max()) > 0.9
+        return True
 
     @torch.no_grad()
-    def update_gate(self, model: ACStateModel) -> None:
-        """Point the token-selection gate at the tokens with the lowest held-out loss."""
-        model.eval()
-        now, later = encode_pair(model, self.short)
-        logits = model.inverse_logits(now.quantized.vectors, later.quantized.vectors, self.short.k)
-        losses = per_token_nll(logits, self.short.actions)
-        model.encoder.gate_logits.copy_(-(losses - losses.min()) / GATE_TEMPERATURE)
-        model.train()
+    def _start_codebook(self) -> None:
+        """Initialise the codebook from k-means on features of evenly spaced steps.
 
-    @torch.no_grad()
-    def noise_std(self, model: ACStateModel) -> float:
-        """Mean standard deviation of the Gaussian bottleneck's noise on these steps."""
-        model.eval()
-        log_var = model.forward_encode(self.batch.now, self.batch.prepared).log_var
-        model.train()
-        return float((0.5 * log_var).exp().mean())
+        From raw observations: a CNN reads its cached (contiguous) inputs and its
+        channels-last ones from raw frames with differences of 1e-8, which k-means would
+        carry into different codebooks than the measured benchmarks started from.
+        """
+        self.model.eval()
+        features = self.model.features(self.train_pairs.spread_sample(raw=True))
+        self.model.quantizer.initialise(features)
+        self.model.train()
 
-    @torch.no_grad()
-    def loss(self, model: ACStateModel, objective) -> tuple[float, torch.Tensor]:
-        model.eval()
-        terms = objective(model, self.batch)
-        codes = model.forward_encode(self.batch.now, self.batch.prepared).quantized.codes
-        model.train()
-        return float(terms["inverse"]), codes
+    def _batch(self) -> PairBatch:
+        """Pairs with ``k <= warmup_k`` while warming up (their inverse signal is the
+        strongest); once quantising, ``short_k_fraction`` of them still are, the rest
+        reach ``max_k``."""
+        config = self.config
+        n_short = config.batch_size
+        if self.quantising:
+            n_short = round(config.batch_size * config.short_k_fraction)
+        short_k = min(config.max_k, config.warmup_k)
+        return self.train_pairs.mixed_horizons(
+            config.batch_size, n_short, short_k, config.max_k, self.rng
+        )
+
+    def _gradient_step(self, step: int) -> None:
+        config = self.config
+        terms = self.objective(self.model, self._batch())
+        kl_weight = config.kl_weight * (self.kl_ramp(step) if self.quantising else 0.0)
+        loss = (
+            sum(value for name, value in terms.items() if name not in ("kl", "commitment"))
+            + kl_weight * terms["kl"]
+            + config.commitment_weight * terms["commitment"]
+        )
+        if not torch.isfinite(loss):
+            raise FloatingPointError(
+                f"the training loss became {float(loss)} at step {step}; lower the learning "
+                f"rate (now {config.lr}) or check the observations for NaN/inf"
+            )
+        self.optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimiser.step()
+        main = float(terms[self.objective.main_loss].detach())
+        self.running_loss = 0.9 * self.running_loss + 0.1 * main if step > 1 else main
+
+    def _validate(self, step: int) -> dict[str, float]:
+        """Merge close codes, score both parts, update early stopping and the monitor."""
+        model, config = self.model, self.config
+        noise_std = float(self.val_probe.noise_std(model))
+        model.quantizer.merge_close(config.merge_tolerance * noise_std)
+        val_loss, codes = self.val_probe.loss(model, self.objective)
+        train_loss, _ = self.train_probe.loss(model, self.objective)
+        used, perplexity = codebook_stats(codes, model.n_codes)
+        record = {
+            "step": step,
+            "train_loss": self.running_loss,
+            "train_eval_loss": train_loss,
+            "val_loss": val_loss,
+            "codes_used": used,
+            "perplexity": perplexity,
+        }
+        self.history.append(record)
+        self.stopping.update(model, step, val_loss)
+        self.memorisation.check(step, val_loss, train_loss)
+        return record
 
 
 def train(
@@ -338,121 +402,4 @@ def train(
         progress: show a progress bar with train/validation loss and codes used.
         model: continue from this model (warm start) instead of a fresh one.
     """
-    config = for_objective(config or TrainConfig())
-    objective = get_objective(config.objective)
-    if len(trajectory) < config.max_k + 1:
-        raise ValueError(
-            f"the trajectory has {len(trajectory)} steps, fewer than max_k + 1 = "
-            f"{config.max_k + 1}; collect more steps or lower max_k"
-        )
-    observations = trajectory.observations
-    if observations.dtype.kind == "f" and not np.isfinite(observations).all():
-        raise ValueError(
-            "the trajectory's observations contain NaN or inf; clean them before training "
-            "(an encoder trained on them would be garbage)"
-        )
-    train_part, val_part = trajectory.split(config.val_fraction, config.val_blocks)
-    eligible_steps(train_part)
-    eligible_steps(val_part)
-    torch.set_num_threads(config.num_threads or default_num_threads())
-    torch.manual_seed(config.seed)
-    rng = np.random.default_rng(config.seed)
-    fresh = model is None
-    if model is None:
-        model = ACStateModel(model_config_for(trajectory, config, observation_space))
-    elif model.config.obs_shape != trajectory.obs_shape:
-        raise ValueError(
-            f"warm-start model expects observations {model.config.obs_shape}, the trajectory "
-            f"has {trajectory.obs_shape}"
-        )
-    model.train()
-    optimiser = _optimiser(model, config.lr)
-    cache = not objective.reads_observations
-    train_pairs = _PairSource(train_part, model, cache)
-    val_pairs = _PairSource(val_part, model, cache)
-    if fresh:
-        model.encoder.fit_statistics(train_pairs.spread_sample(), train_pairs.prepared)
-    n_eval = min(2048, max(256, len(eligible_steps(val_part))))
-    val_eval = _Evaluator(val_pairs, config.max_k, n_eval, config.seed + 1, config.warmup_k)
-    train_eval = _Evaluator(train_pairs, config.max_k, n_eval, config.seed + 2)
-
-    history: list[dict[str, float]] = []
-    best = (float("inf"), 0, copy.deepcopy(model.state_dict()))
-    stale, memorised = 0, False
-    bar = tqdm(range(1, config.steps + 1), desc="training", disable=not progress, leave=False)
-    running = 0.0
-    quantizer = model.quantizer
-    kl_start = 0  # a warm-started model is quantising already
-    for step in bar:
-        quantizer.restarts_enabled = step <= config.restart_until * config.steps
-        if not bool(quantizer.initialised) and _warm_up_done(model, step, config):
-            _start_quantising(model, train_pairs)
-            kl_start = step
-        if bool(quantizer.initialised):
-            settled = step - kl_start > config.settle * config.steps
-            optimiser.param_groups[0]["lr"] = config.lr * config.finetune_lr * settled
-        batch = _training_batch(train_pairs, config, bool(quantizer.initialised), rng)
-        terms = objective(model, batch)
-        warm = 0.0
-        if bool(quantizer.initialised):
-            warm = min(1.0, (step - kl_start) / max(1.0, config.kl_warmup * config.steps))
-        loss = (
-            sum(value for name, value in terms.items() if name not in ("kl", "commitment"))
-            + warm * config.kl_weight * terms["kl"]
-            + config.commitment_weight * terms["commitment"]
-        )
-        if not torch.isfinite(loss):
-            raise FloatingPointError(
-                f"the training loss became {float(loss)} at step {step}; lower the learning "
-                f"rate (now {config.lr}) or check the observations for NaN/inf"
-            )
-        optimiser.zero_grad(set_to_none=True)
-        loss.backward()
-        optimiser.step()
-        inverse = float(terms["inverse"].detach())
-        running = 0.9 * running + 0.1 * inverse if step > 1 else inverse
-
-        if step % config.eval_every and step != config.steps:
-            continue
-        if not bool(quantizer.initialised):
-            if model.tokenised:
-                val_eval.update_gate(model)
-            continue
-        noise_std = float(val_eval.noise_std(model))
-        quantizer.merge_close(config.merge_tolerance * noise_std)
-        val_loss, codes = val_eval.loss(model, objective)
-        train_loss, _ = train_eval.loss(model, objective)
-        used, perplexity = codebook_stats(codes, model.n_codes)
-        record = {
-            "step": step,
-            "train_loss": running,
-            "train_eval_loss": train_loss,
-            "val_loss": val_loss,
-            "codes_used": used,
-            "perplexity": perplexity,
-        }
-        history.append(record)
-        bar.set_postfix(train=f"{train_loss:.3f}", val=f"{val_loss:.3f}", codes=used)
-        if val_loss < best[0]:
-            best = (val_loss, step, copy.deepcopy(model.state_dict()))
-            stale = 0
-        else:
-            stale += 1
-        if val_loss - train_loss > config.memorisation_gap and not memorised:
-            memorised = True
-            warnings.warn(
-                MemorisationWarning(
-                    f"at step {step} the held-out inverse loss ({val_loss:.3f}) is "
-                    f"{val_loss - train_loss:.2f} nats above the training loss "
-                    f"({train_loss:.3f}): the encoder is memorising the trajectory (codes "
-                    "act as time stamps, not agent states). Use more data, a stronger "
-                    "bottleneck (fewer codes, higher kl_weight) or the tiles encoder."
-                ),
-                stacklevel=2,
-            )
-        if stale >= config.patience:
-            break
-    bar.close()
-    model.load_state_dict(best[2])
-    model.eval()
-    return TrainResult(model=model, history=history, best_step=best[1], memorised=memorised)
+    return Trainer(trajectory, config or TrainConfig(), observation_space, model).run(progress)

@@ -1,0 +1,113 @@
+"""What the training loop measures between gradient steps, and what it decides from it.
+
+* :class:`HeldOutProbe`: the objective's main loss on a fixed set of pairs in evaluation
+  mode (codes without noise), the per-tile losses that point the tile-selection gate,
+  and the bottleneck's noise scale (the merge radius of the codebook);
+* :class:`EarlyStopping`: keeps the best checkpoint by validation loss and says when
+  ``patience`` validations brought no improvement (cf. SB3's
+  ``StopTrainingOnNoModelImprovement``);
+* :class:`MemorisationMonitor`: warns once when the held-out loss pulls away from the
+  training loss (codes acting as time stamps rather than agent states).
+"""
+
+from __future__ import annotations
+
+import copy
+import warnings
+from typing import Any
+
+import numpy as np
+import torch
+
+from acstate_wrapper.nn.model import ACStateModel
+from acstate_wrapper.training.objectives import ObjectiveSpec, encode_pair, per_token_nll
+from acstate_wrapper.training.pairs import PairSource
+
+
+class MemorisationWarning(UserWarning):
+    """The encoder fits the training block far better than the held-out block."""
+
+
+class HeldOutProbe:
+    """A fixed set of pairs of one part, scored in evaluation mode."""
+
+    def __init__(
+        self, pairs: PairSource, max_k: int, n_pairs: int, seed: int, warmup_k: int = 4
+    ) -> None:
+        rng = np.random.default_rng(seed)
+        self.batch = pairs.sample(n_pairs, max_k, rng)
+        self.short = pairs.sample(n_pairs, min(warmup_k, max_k), rng)
+
+    @torch.no_grad()
+    def token_losses(self, model: ACStateModel) -> torch.Tensor:
+        """``[n_tiles]`` inverse loss of each tile's own code at short horizons."""
+        model.eval()
+        now, later = encode_pair(model, self.short)
+        logits = model.inverse_logits(now.quantized.vectors, later.quantized.vectors, self.short.k)
+        model.train()
+        return per_token_nll(logits, self.short.actions)
+
+    @torch.no_grad()
+    def noise_std(self, model: ACStateModel) -> float:
+        """Mean standard deviation of the Gaussian bottleneck's noise on these steps."""
+        model.eval()
+        log_var = model.forward_encode(self.batch.now, self.batch.prepared).log_var
+        model.train()
+        return float((0.5 * log_var).exp().mean())
+
+    @torch.no_grad()
+    def loss(self, model: ACStateModel, objective: ObjectiveSpec) -> tuple[float, torch.Tensor]:
+        """The objective's main loss and the codes of the pairs' first observations."""
+        model.eval()
+        terms = objective(model, self.batch)
+        codes = model.forward_encode(self.batch.now, self.batch.prepared).quantized.codes
+        model.train()
+        return float(terms[objective.main_loss]), codes
+
+
+class EarlyStopping:
+    """The best state so far by validation loss, and whether patience has run out."""
+
+    def __init__(self, model: ACStateModel, patience: int) -> None:
+        self.patience = patience
+        self.best_loss, self.best_step = float("inf"), 0
+        self.best_state: dict[str, Any] = copy.deepcopy(model.state_dict())
+        self.stale = 0
+
+    def update(self, model: ACStateModel, step: int, val_loss: float) -> None:
+        if val_loss < self.best_loss:
+            self.best_loss, self.best_step = val_loss, step
+            self.best_state = copy.deepcopy(model.state_dict())
+            self.stale = 0
+        else:
+            self.stale += 1
+
+    @property
+    def should_stop(self) -> bool:
+        return self.stale >= self.patience
+
+    def restore_best(self, model: ACStateModel) -> None:
+        model.load_state_dict(self.best_state)
+
+
+class MemorisationMonitor:
+    """Warns (once) when held-out minus training loss exceeds ``gap`` nats."""
+
+    def __init__(self, gap: float) -> None:
+        self.gap = gap
+        self.memorised = False
+
+    def check(self, step: int, val_loss: float, train_loss: float) -> None:
+        if val_loss - train_loss <= self.gap or self.memorised:
+            return
+        self.memorised = True
+        warnings.warn(
+            MemorisationWarning(
+                f"at step {step} the held-out inverse loss ({val_loss:.3f}) is "
+                f"{val_loss - train_loss:.2f} nats above the training loss "
+                f"({train_loss:.3f}): the encoder is memorising the trajectory (codes "
+                "act as time stamps, not agent states). Use more data, a stronger "
+                "bottleneck (fewer codes, higher kl_weight) or the tiles encoder."
+            ),
+            stacklevel=4,
+        )

@@ -1,0 +1,82 @@
+"""Training pairs ``(x_t, x_{t+k}, a_t, k)`` drawn from one part of a trajectory."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from acstate_wrapper.data import Trajectory, eligible_steps, sample_pairs
+from acstate_wrapper.nn.model import ACStateModel
+from acstate_wrapper.training.objectives import PairBatch
+
+PREPARED_CACHE_BYTES = 1 << 30
+"""The most memory :class:`PairSource` spends on prepared encoder inputs for one part."""
+
+
+class PairSource:
+    """Pairs ``(x_t, x_{t+k}, a_t, k)`` from one part of the trajectory.
+
+    When the objective reads no raw observations, the encoder's parameter-free input
+    preparation (scaling, channels first, pooling image tiles) runs once over the part
+    and the batches carry its output (if it fits in :data:`PREPARED_CACHE_BYTES`): on
+    NineMaze pixels, preparing each batch afresh cost ten times the network's forward
+    and backward pass.
+    """
+
+    def __init__(self, part: Trajectory, model: ACStateModel, cache: bool) -> None:
+        self.part = part
+        self.inputs = prepared_inputs(model, part.observations) if cache else None
+
+    def batch(self, t: np.ndarray, k: np.ndarray) -> PairBatch:
+        if self.inputs is None:
+            source = self.part.observations
+            now, later = torch.from_numpy(source[t]), torch.from_numpy(source[t + k])
+        else:
+            now, later = self.inputs[t], self.inputs[t + k]
+        return PairBatch(
+            now=now,
+            later=later,
+            actions=torch.from_numpy(self.part.actions[t]),
+            k=torch.from_numpy(k),
+            prepared=self.prepared,
+        )
+
+    def sample(self, n_pairs: int, max_k: int, rng: np.random.Generator) -> PairBatch:
+        return self.batch(*sample_pairs(self.part, n_pairs, max_k, rng))
+
+    def mixed_horizons(
+        self, n_pairs: int, n_short: int, short_k: int, max_k: int, rng: np.random.Generator
+    ) -> PairBatch:
+        """``n_short`` pairs with ``k <= short_k``, the rest with ``k <= max_k``."""
+        t_short, k_short = sample_pairs(self.part, n_short, short_k, rng)
+        t_long, k_long = sample_pairs(self.part, n_pairs - n_short, max_k, rng)
+        return self.batch(np.concatenate([t_short, t_long]), np.concatenate([k_short, k_long]))
+
+    def spread_sample(self, n_sample: int = 4096, raw: bool = False) -> torch.Tensor:
+        """Encoder inputs (prepared when :attr:`prepared`, raw observations with ``raw``) of
+        up to ``n_sample`` evenly spaced random-action steps."""
+        steps = eligible_steps(self.part)
+        index = steps[np.linspace(0, len(steps) - 1, min(n_sample, len(steps))).astype(np.int64)]
+        if self.inputs is None or raw:
+            return torch.from_numpy(self.part.observations[index])
+        return self.inputs[index]
+
+    @property
+    def prepared(self) -> bool:
+        """Whether batches carry prepared encoder inputs rather than raw observations."""
+        return self.inputs is not None
+
+
+@torch.no_grad()
+def prepared_inputs(
+    model: ACStateModel, observations: np.ndarray, chunk: int = 256
+) -> torch.Tensor | None:
+    """``model.encoder.prepared`` of every observation, or None if over the budget."""
+    first = model.encoder.prepared(torch.from_numpy(observations[:1]))
+    if first.numel() * first.element_size() * len(observations) > PREPARED_CACHE_BYTES:
+        return None
+    inputs = torch.empty((len(observations), *first.shape[1:]), dtype=first.dtype)
+    for start in range(0, len(observations), chunk):
+        rows = torch.from_numpy(observations[start : start + chunk])
+        inputs[start : start + chunk] = model.encoder.prepared(rows)
+    return inputs
