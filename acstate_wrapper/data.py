@@ -259,6 +259,82 @@ def eligible_steps(trajectory: Trajectory) -> np.ndarray:
     return eligible
 
 
+class TrajectoryRecorder:
+    """One trajectory recorded step by step into preallocated arrays.
+
+    Every rollout of the package goes through it: :func:`collect_random` and planned
+    exploration (:func:`acstate_wrapper.jobs.explore.explore`). ``info["endo_state"]``
+    and ``info["exo_state"]`` are kept when every step's ``info`` has them. Horizons:
+    each step's may be set directly (:attr:`horizon`); steps of episodes marked by
+    ``episode_start`` get theirs from :meth:`close_episodes`.
+
+    Example:
+        >>> recorder = TrajectoryRecorder(np.zeros(2), {"endo_state": 0}, capacity=3, n_actions=2)
+        >>> for t in range(3):
+        ...     recorder.add(1, True, np.full(2, t + 1.0), {"endo_state": t + 1})
+        >>> recorder.close_episodes()
+        >>> trajectory = recorder.trajectory()
+        >>> trajectory.endo_states.tolist(), trajectory.horizon.tolist()
+        ([0, 1, 2, 3], [3, 2, 1])
+    """
+
+    def __init__(self, obs: Any, info: dict[str, Any], capacity: int, n_actions: int) -> None:
+        obs = np.asarray(obs)
+        self.observations = np.empty((capacity + 1, *obs.shape), dtype=obs.dtype)
+        self.actions = np.zeros(capacity, dtype=np.int64)
+        self.random_mask = np.zeros(capacity, dtype=bool)
+        self.horizon = np.zeros(capacity, dtype=np.int64)
+        self.starts = np.zeros(capacity + 1, dtype=bool)
+        self.endo = np.full(capacity + 1, -1, dtype=np.int64)
+        self.exo: list[Any] = [info.get("exo_state")]
+        self.observations[0] = obs
+        self.endo[0] = _endo_of(info)
+        self.n_actions = n_actions
+        self.t = 0
+
+    def add(
+        self,
+        action: int,
+        is_random: bool,
+        obs: Any,
+        info: dict[str, Any],
+        episode_start: bool = False,
+    ) -> None:
+        """Record ``action`` and the observation it led to (or, with ``episode_start``,
+        the first observation of the next episode)."""
+        t = self.t
+        self.actions[t], self.random_mask[t] = action, is_random
+        self.observations[t + 1] = obs
+        self.starts[t + 1] = episode_start
+        self.endo[t + 1] = _endo_of(info)
+        self.exo.append(info.get("exo_state"))
+        self.t = t + 1
+
+    def close_episodes(self) -> None:
+        """Set every step's horizon to the steps left in its episode."""
+        self.horizon[: self.t] = segment_horizon(self.starts[: self.t + 1])
+
+    def trajectory(self, start: int = 0, stop: int | None = None) -> Trajectory:
+        """Steps ``start`` to ``stop`` (default: all so far) as a :class:`Trajectory`."""
+        stop = self.t if stop is None else stop
+        endo = self.endo[start : stop + 1]
+        return Trajectory(
+            observations=self.observations[start : stop + 1],
+            actions=self.actions[start:stop],
+            n_actions=self.n_actions,
+            random_mask=self.random_mask[start:stop],
+            horizon=np.minimum(self.horizon[start:stop], stop - np.arange(start, stop)),
+            endo_states=None if (endo < 0).any() else endo,
+            exo_states=_stack_or_none(self.exo[start : stop + 1], None),
+        )
+
+
+def _endo_of(info: dict[str, Any]) -> int:
+    """``info["endo_state"]`` as an int, or -1 when the env reports none."""
+    value = info.get("endo_state")
+    return -1 if value is None else int(value)
+
+
 def collect_random(
     env: gym.Env,
     n_steps: int,
@@ -286,30 +362,15 @@ def collect_random(
     # sequence is independent of its parent.
     rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
     obs, info = env.reset(seed=seed)
-    observations = np.empty((n_steps + 1, *np.shape(obs)), dtype=np.asarray(obs).dtype)
-    actions = np.empty(n_steps, dtype=np.int64)
-    starts = np.zeros(n_steps + 1, dtype=bool)
-    endo, exo = [info.get("endo_state")], [info.get("exo_state")]
-    observations[0] = obs
-    for t in tqdm(range(n_steps), desc="collecting", disable=not progress, leave=False):
+    recorder = TrajectoryRecorder(obs, info, n_steps, n_actions)
+    for _ in tqdm(range(n_steps), desc="collecting", disable=not progress, leave=False):
         action = int(rng.integers(n_actions)) if policy is None else int(policy(obs, rng))
         obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
             obs, info = env.reset()
-            starts[t + 1] = True
-        actions[t] = action
-        observations[t + 1] = obs
-        endo.append(info.get("endo_state"))
-        exo.append(info.get("exo_state"))
-    return Trajectory(
-        observations=observations,
-        actions=actions,
-        n_actions=n_actions,
-        random_mask=np.full(n_steps, policy is None),
-        horizon=segment_horizon(starts),
-        endo_states=_stack_or_none(endo, np.int64),
-        exo_states=_stack_or_none(exo, None),
-    )
+        recorder.add(action, policy is None, obs, info, episode_start=terminated or truncated)
+    recorder.close_episodes()
+    return recorder.trajectory()
 
 
 def _stack_or_none(values: list[Any], dtype: Any) -> np.ndarray | None:

@@ -1,16 +1,16 @@
 """Scoring discrete codes against the ground-truth endogenous state.
 
 Definitions follow the project spec (section 5) exactly. Everything here reads arrays of
-codes, ground states and actions; nothing reads a model.
+codes, endo states and actions; nothing reads a model.
 
 Example:
-    >>> ground = np.array([0, 1, 2, 0, 1, 2, 0])
+    >>> endo = np.array([0, 1, 2, 0, 1, 2, 0])
     >>> codes = np.array([5, 7, 9, 5, 7, 9, 5])    # a perfect, relabelled encoder
     >>> actions = np.array([1, 1, 1, 1, 1, 1])
-    >>> mapping = code_to_ground(codes, ground)
-    >>> float(ground_state_accuracy(mapping, codes, ground))
+    >>> mapping = code_to_endo(codes, endo)
+    >>> float(endo_state_accuracy(mapping, codes, endo))
     1.0
-    >>> float(dynamics_difference_error(codes, ground, actions))
+    >>> float(dynamics_difference_error(codes, endo, actions))
     0.0
 """
 
@@ -22,30 +22,30 @@ import numpy as np
 
 
 def cooccurrence(
-    ground: np.ndarray, codes: np.ndarray, n_ground: int | None = None, n_codes: int | None = None
+    endo: np.ndarray, codes: np.ndarray, n_endo: int | None = None, n_codes: int | None = None
 ) -> np.ndarray:
-    """``int64[n_ground, n_codes]`` counts of (ground state, code) over the steps."""
-    n_ground = int(ground.max()) + 1 if n_ground is None else n_ground
+    """``int64[n_endo, n_codes]`` counts of (endo state, code) over the steps."""
+    n_endo = int(endo.max()) + 1 if n_endo is None else n_endo
     n_codes = int(codes.max()) + 1 if n_codes is None else n_codes
-    flat = np.bincount(ground * n_codes + codes, minlength=n_ground * n_codes)
-    return flat.reshape(n_ground, n_codes)
+    flat = np.bincount(endo * n_codes + codes, minlength=n_endo * n_codes)
+    return flat.reshape(n_endo, n_codes)
 
 
-def code_to_ground(codes: np.ndarray, ground: np.ndarray, n_codes: int | None = None) -> np.ndarray:
-    """Each code's most frequent ground state (-1 for codes never seen)."""
+def code_to_endo(codes: np.ndarray, endo: np.ndarray, n_codes: int | None = None) -> np.ndarray:
+    """Each code's most frequent endo state (-1 for codes never seen)."""
     n_codes = max(int(codes.max()) + 1, n_codes or 0)
-    counts = cooccurrence(ground, codes, n_codes=n_codes)
+    counts = cooccurrence(endo, codes, n_codes=n_codes)
     mapping = counts.argmax(axis=0)
     mapping[counts.sum(axis=0) == 0] = -1
     return mapping
 
 
-def ground_state_accuracy(mapping: np.ndarray, codes: np.ndarray, ground: np.ndarray) -> float:
-    """Fraction of steps whose code maps (via ``mapping``) to their true ground state."""
+def endo_state_accuracy(mapping: np.ndarray, codes: np.ndarray, endo: np.ndarray) -> float:
+    """Fraction of steps whose code maps (via ``mapping``) to their true endo state."""
     known = codes < len(mapping)
     predicted = np.full(len(codes), -1)
     predicted[known] = mapping[codes[known]]
-    return float(np.mean(predicted == ground))
+    return float(np.mean(predicted == endo))
 
 
 def exo_probe_accuracy(
@@ -65,7 +65,7 @@ def exo_probe_accuracy(
         >>> exo_probe_accuracy(train_codes, train_exo, np.array([0, 1]), np.array([2, 1]))
         0.5
     """
-    return ground_state_accuracy(code_to_ground(train_codes, train_exo), test_codes, test_exo)
+    return endo_state_accuracy(code_to_endo(train_codes, train_exo), test_codes, test_exo)
 
 
 def exo_ignoring_accuracy(probe_accuracy: float, n_exo_values: int) -> float:
@@ -87,18 +87,18 @@ def exo_ignoring_accuracy(probe_accuracy: float, n_exo_values: int) -> float:
     return 1.0 - (probe_accuracy - chance) / (1.0 - chance)
 
 
-def reverse_purity(codes: np.ndarray, ground: np.ndarray) -> float:
-    """Fraction of steps whose code is their ground state's most frequent code.
+def reverse_purity(codes: np.ndarray, endo: np.ndarray) -> float:
+    """Fraction of steps whose code is their endo state's most frequent code.
 
-    1 means every ground state has a single code; low values show over-splitting.
+    1 means every endo state has a single code; low values show over-splitting.
     """
-    counts = cooccurrence(ground, codes)
+    counts = cooccurrence(endo, codes)
     return float(counts.max(axis=1).sum() / counts.sum())
 
 
-def state_parsimony(codes: np.ndarray, ground: np.ndarray) -> float:
-    """(# ground states visited) / (# distinct codes used)."""
-    return len(np.unique(ground)) / len(np.unique(codes))
+def state_parsimony(codes: np.ndarray, endo: np.ndarray) -> float:
+    """(# endo states visited) / (# distinct codes used)."""
+    return len(np.unique(endo)) / len(np.unique(codes))
 
 
 def _normalise(counts: np.ndarray) -> np.ndarray:
@@ -108,51 +108,51 @@ def _normalise(counts: np.ndarray) -> np.ndarray:
 
 def dynamics_difference_error(
     codes: np.ndarray,
-    ground: np.ndarray,
+    endo: np.ndarray,
     actions: np.ndarray,
     true_next: np.ndarray | None = None,
     valid: np.ndarray | None = None,
 ) -> float:
     """Dynamics difference error in percent (spec section 5).
 
-    For every visited ground (state, action) pair, the learned prediction
+    For every visited endo (state, action) pair, the learned prediction
     ``P^(g'|g,a) = sum_c P(c|g) sum_c' P(c'|c,a) P(g'|c')`` (all from counts over these
     steps) against the true ``P(g'|g,a)``: exact from ``true_next[g, a]`` when given,
     else counted. The total variation ``0.5 * sum_g' |P^ - P|`` is averaged uniformly
     over the visited pairs and reported times 100.
 
     Args:
-        codes, ground: ``[T+1]`` codes and ground states of each observation.
+        codes, endo: ``[T+1]`` codes and endo states of each observation.
         actions: ``[T]`` actions between them.
-        true_next: optional ``int[n_ground, n_actions]`` deterministic ground dynamics.
+        true_next: optional ``int[n_endo, n_actions]`` deterministic endo dynamics.
         valid: optional ``bool[T]`` marking transitions to count (e.g. not across resets).
     """
-    codes, ground, actions = (np.asarray(a, dtype=np.int64) for a in (codes, ground, actions))
+    codes, endo, actions = (np.asarray(a, dtype=np.int64) for a in (codes, endo, actions))
     mask = np.ones(len(actions), dtype=bool) if valid is None else np.asarray(valid, bool)
-    n_ground = int(ground.max()) + 1
+    n_endo = int(endo.max()) + 1
     if true_next is not None:
-        n_ground = max(n_ground, len(true_next))
+        n_endo = max(n_endo, len(true_next))
     n_codes, n_actions = int(codes.max()) + 1, int(actions.max()) + 1
     if true_next is not None:
         n_actions = max(n_actions, true_next.shape[1])
-    g, a, g2 = ground[:-1][mask], actions[mask], ground[1:][mask]
+    g, a, g2 = endo[:-1][mask], actions[mask], endo[1:][mask]
     c, c2 = codes[:-1][mask], codes[1:][mask]
 
-    p_code_given_ground = _normalise(cooccurrence(g, c, n_ground, n_codes).astype(float))
-    p_ground_given_code = _normalise(cooccurrence(ground, codes, n_ground, n_codes).T.astype(float))
+    p_code_given_endo = _normalise(cooccurrence(g, c, n_endo, n_codes).astype(float))
+    p_endo_given_code = _normalise(cooccurrence(endo, codes, n_endo, n_codes).T.astype(float))
     code_counts = np.zeros((n_codes, n_actions, n_codes))
     np.add.at(code_counts, (c, a, c2), 1.0)
     p_next_code = _normalise(code_counts)
-    predicted = np.einsum("gc,cad,dh->gah", p_code_given_ground, p_next_code, p_ground_given_code)
+    predicted = np.einsum("gc,cad,dh->gah", p_code_given_endo, p_next_code, p_endo_given_code)
 
-    visited = np.zeros((n_ground, n_actions), dtype=bool)
+    visited = np.zeros((n_endo, n_actions), dtype=bool)
     visited[g, a] = True
     if true_next is None:
-        true_counts = np.zeros((n_ground, n_actions, n_ground))
+        true_counts = np.zeros((n_endo, n_actions, n_endo))
         np.add.at(true_counts, (g, a, g2), 1.0)
         truth = _normalise(true_counts)
     else:
-        truth = np.zeros((n_ground, n_actions, n_ground))
+        truth = np.zeros((n_endo, n_actions, n_endo))
         gs, acts = np.nonzero(visited)
         truth[gs, acts, true_next[gs, acts]] = 1.0
     tv = 0.5 * np.abs(predicted - truth).sum(axis=-1)
@@ -233,23 +233,23 @@ class DiscoveryMetrics:
 
 def evaluate_codes(
     train_codes: np.ndarray,
-    train_ground: np.ndarray,
+    train_endo: np.ndarray,
     test_codes: np.ndarray,
-    test_ground: np.ndarray,
+    test_endo: np.ndarray,
     test_actions: np.ndarray,
     true_next: np.ndarray | None = None,
     valid: np.ndarray | None = None,
 ) -> DiscoveryMetrics:
     """All metrics on a held-out trajectory, codes mapped to states on the training one."""
-    mapping = code_to_ground(train_codes, train_ground)
+    mapping = code_to_endo(train_codes, train_endo)
     return DiscoveryMetrics(
-        accuracy=ground_state_accuracy(mapping, test_codes, test_ground),
-        reverse_purity=reverse_purity(test_codes, test_ground),
-        parsimony=state_parsimony(test_codes, test_ground),
+        accuracy=endo_state_accuracy(mapping, test_codes, test_endo),
+        reverse_purity=reverse_purity(test_codes, test_endo),
+        parsimony=state_parsimony(test_codes, test_endo),
         dynamics_error=dynamics_difference_error(
-            test_codes, test_ground, test_actions, true_next, valid
+            test_codes, test_endo, test_actions, true_next, valid
         ),
-        states_explored=len(np.unique(test_ground)),
+        states_explored=len(np.unique(test_endo)),
         codes_used=len(np.unique(test_codes)),
         steps=len(test_actions),
     )

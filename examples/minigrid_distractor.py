@@ -5,7 +5,7 @@
 blocks that drift at random, independently of the agent (exogenous, temporally
 correlated noise). Nothing here is specific to ``exo_envs``: ``ACStateObservation``
 pretrains an encoder on wrap from random steps, then PPO learns on the codes. Prints
-the held-out ground-state accuracy of the codes (agent position and direction, read
+the held-out endo-state accuracy of the codes (agent position and direction, read
 from the MiniGrid env, never shown to the learner) and the goal success rate.
 
 Run:
@@ -28,7 +28,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from acstate_wrapper import ACStateObservation
 from acstate_wrapper.data import collect_random
-from acstate_wrapper.metrics import code_to_ground, ground_state_accuracy
+from acstate_wrapper.metrics import code_to_endo, endo_state_accuracy
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.training.trainer import TrainConfig
 
@@ -119,10 +119,10 @@ def main() -> None:
     )
     held_out = collect_random(make_env(), 2000, seed=args.seed + 999, progress=False)
     codes, ground = wrapped.model.encode(held_out.observations), held_out.endo_states
-    mapping = code_to_ground(codes[:1000], ground[:1000], wrapped.model.n_codes)
-    accuracy = ground_state_accuracy(mapping, codes[1000:], ground[1000:])
+    mapping = code_to_endo(codes[:1000], ground[:1000], wrapped.model.n_codes)
+    accuracy = endo_state_accuracy(mapping, codes[1000:], ground[1000:])
     print(
-        f"held-out ground-state accuracy {accuracy:.3f}, {len(np.unique(codes))} codes for "
+        f"held-out endo-state accuracy {accuracy:.3f}, {len(np.unique(codes))} codes for "
         f"{len(np.unique(ground))} visited states"
     )
 

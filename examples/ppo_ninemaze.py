@@ -38,7 +38,7 @@ from stable_baselines3.common.env_util import make_vec_env
 import exo_envs  # noqa: F401  (registers the envs)
 from acstate_wrapper import ACStateObservation
 from acstate_wrapper.data import collect_random
-from acstate_wrapper.metrics import code_to_ground, ground_state_accuracy
+from acstate_wrapper.metrics import code_to_endo, endo_state_accuracy
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.training.trainer import TrainConfig
 
@@ -152,9 +152,9 @@ def held_out_quality(
     trajectory = collect_random(make_task(args, obs_type="grid"), n_steps, seed + 999, False)
     codes, ground = wrapped.model.encode(trajectory.observations), trajectory.endo_states
     half = len(codes) // 2
-    mapping = code_to_ground(codes[:half], ground[:half], wrapped.model.n_codes)
+    mapping = code_to_endo(codes[:half], ground[:half], wrapped.model.n_codes)
     return {
-        "accuracy": round(ground_state_accuracy(mapping, codes[half:], ground[half:]), 3),
+        "accuracy": round(endo_state_accuracy(mapping, codes[half:], ground[half:]), 3),
         "codes_used": len(np.unique(codes)),
         "states_visited": len(np.unique(ground)),
     }

@@ -31,6 +31,8 @@ class ExoBMDPEnv(gym.Env[ObsType, np.int64], Generic[ObsType]):
     """Base class of the Ex-BMDP environments: subclasses define the dynamics and frames."""
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 10}
+    supports_endo_reset: ClassVar[bool] = True
+    """Whether ``reset(options={"endo_state": s})`` starts in ``s`` (else ValueError)."""
     action_space: gym.spaces.Discrete
 
     def __init__(self, render_mode: str | None = None) -> None:

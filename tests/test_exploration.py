@@ -11,14 +11,9 @@ import pytest
 
 import exo_envs  # noqa: F401
 from acstate_wrapper.data import collect_random, sample_pairs
-from acstate_wrapper.jobs.explore import (
-    ExploreConfig,
-    ExploreProgress,
-    GoalSeeker,
-    _next_interval,
-    explore,
-    run_exploration,
-)
+from acstate_wrapper.jobs.explore import ExploreConfig, _next_interval, explore, run_exploration
+from acstate_wrapper.jobs.reports import ExploreProgress
+from acstate_wrapper.planning.goal_seeker import GoalSeeker
 from acstate_wrapper.planning.latent_mdp import LatentMDP
 from acstate_wrapper.planning.planner import Planner
 from acstate_wrapper.training.trainer import TrainConfig

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from acstate_wrapper.metrics import (
-    code_to_ground,
+    code_to_endo,
     cooccurrence,
     dynamics_difference_error,
+    endo_state_accuracy,
     evaluate_codes,
     exo_ignoring_accuracy,
     exo_probe_accuracy,
-    ground_state_accuracy,
     reverse_purity,
     state_parsimony,
     tabular_inverse_loss,
@@ -81,16 +81,16 @@ def test_dde_matches_a_direct_loop():
 def test_accuracy_purity_parsimony_on_a_split_and_a_merge():
     ground = np.array([0, 0, 1, 1, 2, 2])
     split = np.array([0, 1, 2, 2, 3, 3])  # state 0 split across two codes
-    mapping = code_to_ground(split, ground)
-    assert ground_state_accuracy(mapping, split, ground) == 1.0
+    mapping = code_to_endo(split, ground)
+    assert endo_state_accuracy(mapping, split, ground) == 1.0
     assert reverse_purity(split, ground) == pytest.approx(5 / 6)
     assert state_parsimony(split, ground) == pytest.approx(3 / 4)
     merged = np.array([0, 0, 0, 0, 1, 1])
-    mapping = code_to_ground(merged, ground)
-    assert ground_state_accuracy(mapping, merged, ground) == pytest.approx(4 / 6)
+    mapping = code_to_endo(merged, ground)
+    assert endo_state_accuracy(mapping, merged, ground) == pytest.approx(4 / 6)
     assert state_parsimony(merged, ground) == pytest.approx(3 / 2)
     # a code never seen in training counts as wrong on held-out data
-    assert ground_state_accuracy(mapping, np.array([9]), np.array([0])) == 0.0
+    assert endo_state_accuracy(mapping, np.array([9]), np.array([0])) == 0.0
 
 
 def test_one_step_inverse_cannot_tell_the_paper_merge_but_multi_step_can():

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -19,10 +19,12 @@ import numpy as np
 
 from acstate_wrapper.checkpoint import save_model
 from acstate_wrapper.data import Trajectory, collect_random
+from acstate_wrapper.ground_truth import ground_truth_of
 from acstate_wrapper.jobs.plots import plot_code_map, plot_cooccurrence
+from acstate_wrapper.jobs.reports import DiscoveryReport, discovery_markdown
 from acstate_wrapper.metrics import (
     DiscoveryMetrics,
-    code_to_ground,
+    code_to_endo,
     cooccurrence,
     evaluate_codes,
 )
@@ -31,46 +33,6 @@ from acstate_wrapper.training.objectives import get_objective
 from acstate_wrapper.training.trainer import TrainConfig, train
 
 HELD_OUT_SEED_OFFSET = 10_000
-
-
-@dataclass
-class DiscoveryReport:
-    """What a discovery run measured, with the time each phase took (seconds)."""
-
-    env_id: str
-    env_kwargs: dict[str, Any]
-    samples: int
-    seed: int
-    metrics: DiscoveryMetrics
-    train_metrics: DiscoveryMetrics
-    timings: dict[str, float]
-    best_step: int
-    memorised: bool
-    objective: str = "acstate"
-    history: list[dict[str, float]] = field(default_factory=list)
-
-    def as_dict(self) -> dict[str, Any]:
-        data = asdict(self)
-        data["metrics"], data["train_metrics"] = (
-            self.metrics.as_dict(),
-            self.train_metrics.as_dict(),
-        )
-        return data
-
-    def table(self) -> str:
-        """A short Markdown table of the held-out figures."""
-        m = self.metrics
-        rows = [
-            ("ground-state accuracy (held-out)", f"{100 * m.accuracy:.2f}%"),
-            ("reverse purity (held-out)", f"{100 * m.reverse_purity:.2f}%"),
-            ("state parsimony", f"{m.parsimony:.3f}"),
-            ("dynamics difference error", f"{m.dynamics_error:.2f}%"),
-            ("states explored / codes used", f"{m.states_explored} / {m.codes_used}"),
-            ("wall-clock (collect + train + evaluate)", f"{sum(self.timings.values()):.1f} s"),
-        ]
-        lines = ["| metric | value |", "| --- | --- |"]
-        lines += [f"| {name} | {value} |" for name, value in rows]
-        return "\n".join(lines)
 
 
 def make_env(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
@@ -99,8 +61,7 @@ def score(
         model.encode(train_traj.observations),
         model.encode(test_traj.observations),
     )
-    true_next = getattr(env.unwrapped, "endo_transition_table", None)
-    table = true_next() if callable(true_next) else None
+    table = ground_truth_of(env).transition_table
     held_out = evaluate_codes(
         train_codes,
         train_traj.endo_states,
@@ -218,38 +179,22 @@ def write_outputs(
     )
     (out / "metrics.json").write_text(json.dumps(report.as_dict(), indent=2))
     assert test_traj.endo_states is not None and train_traj.endo_states is not None
-    n_ground = getattr(env.unwrapped, "num_endo_states", int(test_traj.endo_states.max()) + 1)
-    counts = cooccurrence(test_traj.endo_states, test_codes, n_ground, model.n_codes)
+    truth = ground_truth_of(env)
+    n_endo = truth.num_states or int(test_traj.endo_states.max()) + 1
+    counts = cooccurrence(test_traj.endo_states, test_codes, n_endo, model.n_codes)
     plot_cooccurrence(counts, out / "cooccurrence.png", f"{report.env_id}: held-out co-occurrence")
     figures = ["cooccurrence.png"]
-    cell_of = getattr(env.unwrapped, "cell_of", None)
-    layouts = getattr(env.unwrapped, "layouts", None)
-    if callable(cell_of) and layouts:
-        cells = np.array([cell_of(s) for s in range(n_ground)])
+    if truth.cells is not None and truth.grid_shape is not None:
         modal = counts.argmax(axis=1)
         modal[counts.sum(axis=1) == 0] = -1
         plot_code_map(
-            cells,
+            truth.cells,
             modal,
-            layouts[0].shape,
+            truth.grid_shape,
             out / "code_map.png",
             f"{report.env_id}: code of each cell",
         )
         figures.append("code_map.png")
-    mapping = code_to_ground(train_codes, train_traj.endo_states)
-    lines = [
-        f"# Latent-state discovery on `{report.env_id}`, objective `{report.objective}`",
-        "",
-        f"kwargs `{json.dumps(report.env_kwargs)}`, {report.samples} random-policy samples, seed "
-        f"{report.seed}; metrics on a fresh held-out trajectory of {report.metrics.steps} steps.",
-        "",
-        report.table(),
-        "",
-        f"Training-block accuracy {100 * report.train_metrics.accuracy:.2f}% (for comparison); "
-        f"best checkpoint at step {report.best_step}; memorisation warning: {report.memorised}; "
-        f"{int((mapping >= 0).sum())} codes mapped to states.",
-        "",
-        *[f"![{name}]({name})" for name in figures],
-        "",
-    ]
-    (out / "report.md").write_text("\n".join(lines))
+    mapping = code_to_endo(train_codes, train_traj.endo_states)
+    mapped = int((mapping >= 0).sum())
+    (out / "report.md").write_text(discovery_markdown(report, mapped, figures))

@@ -6,7 +6,7 @@ the paper's scale (or a ``quick`` one for tests, in seconds) and returns a
 any figures) into a results folder. Adding a table is adding one entry.
 
 * ``arm``: the robot-arm table (paper, Table 5) on ``ExoEnvs/DistractorArmSmall-v0``:
-  image reconstruction error, ground-state accuracy and dynamics difference error of
+  image reconstruction error, endo-state accuracy and dynamics difference error of
   AC-State and each baseline, all with the same encoder and bottleneck; with the
   co-occurrence maps and latent reconstructions of every method side by side.
 * ``housenav``: the house-navigation experiment (paper: Matterport) on a small
@@ -44,8 +44,9 @@ import numpy as np
 
 from acstate_wrapper.data import Trajectory, collect_random
 from acstate_wrapper.jobs.discover import HELD_OUT_SEED_OFFSET, collect_runs, make_env, score
-from acstate_wrapper.jobs.explore import ExploreConfig, ExploreReport, explore
+from acstate_wrapper.jobs.explore import ExploreConfig, explore
 from acstate_wrapper.jobs.plots import plot_cooccurrences, plot_image_grid
+from acstate_wrapper.jobs.reports import ExploreReport
 from acstate_wrapper.metrics import (
     DiscoveryMetrics,
     code_mean_observations,
@@ -265,7 +266,7 @@ def arm_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
         command="acstate bench arm" + (" --quick" if quick else ""),
         columns=[
             ("reconstruction", "image reconstruction error", ".2f"),
-            ("accuracy", "ground-state accuracy %", ".2f"),
+            ("accuracy", "endo-state accuracy %", ".2f"),
             ("dde", "DDE %", ".2f"),
             ("codes_used", "codes used", "d"),
         ],

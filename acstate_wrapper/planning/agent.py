@@ -40,7 +40,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
-from acstate_wrapper.jobs.explore import GoalSeeker
+from acstate_wrapper.planning.goal_seeker import GoalSeeker
 from acstate_wrapper.planning.latent_mdp import LatentMDP
 from acstate_wrapper.planning.planner import Planner
 
@@ -147,7 +147,7 @@ class TabularPlannerAgent:
                 afterwards. ``"goals"``: the paper's planning policy with this fixed
                 encoder: pick a reachable goal code with probability proportional to
                 ``1 / visits`` and plan towards it, with one uniformly random action per
-                goal (:class:`~acstate_wrapper.jobs.explore.GoalSeeker`). It encodes
+                goal (:class:`~acstate_wrapper.planning.goal_seeker.GoalSeeker`). It encodes
                 every step.
 
         Returns:

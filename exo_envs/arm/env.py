@@ -130,6 +130,8 @@ class DistractorArmEnv(ExoBMDPEnv[np.ndarray]):
     50 steps).
     """
 
+    supports_endo_reset = False  # reset ignores options["endo_state"]
+
     def __init__(
         self,
         render_mode: str | None = None,

@@ -130,6 +130,8 @@ class HouseNavEnv(ExoBMDPEnv[np.ndarray]):
         (True, True)
     """
 
+    supports_endo_reset = False  # reset ignores options["endo_state"]
+
     def __init__(
         self,
         render_mode: str | None = None,

@@ -209,6 +209,11 @@ class MultiMazeEnv(ExoBMDPEnv[np.ndarray]):
         """The (row, col) of endogenous state ``state`` in the controlled maze."""
         return self._cells[state]
 
+    @property
+    def cell_grid_shape(self) -> tuple[int, int]:
+        """(rows, cols) of the controlled maze's grid, walls included."""
+        return self.layouts[0].shape
+
     # ------------------------------------------------------------ Gymnasium API
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

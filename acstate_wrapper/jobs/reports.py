@@ -1,0 +1,153 @@
+"""What the jobs measured, and the Markdown reports they write.
+
+:class:`DiscoveryReport` (``acstate discover``) and :class:`ExploreReport`
+(``acstate explore``) hold a run's figures; :func:`discovery_markdown` and
+:func:`exploration_markdown` render them through one writer, :func:`markdown_document`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from acstate_wrapper.metrics import DiscoveryMetrics
+
+if TYPE_CHECKING:
+    from acstate_wrapper.jobs.planning_trials import PlanningResult
+
+
+def markdown_document(lines: list[str], figures: tuple[str, ...] | list[str] = ()) -> str:
+    """``lines`` then one image link per figure file, as one Markdown document."""
+    return "\n".join([*lines, *[f"![{name}]({name})" for name in figures], ""])
+
+
+@dataclass
+class DiscoveryReport:
+    """What a discovery run measured, with the time each phase took (seconds)."""
+
+    env_id: str
+    env_kwargs: dict[str, Any]
+    samples: int
+    seed: int
+    metrics: DiscoveryMetrics
+    train_metrics: DiscoveryMetrics
+    timings: dict[str, float]
+    best_step: int
+    memorised: bool
+    objective: str = "acstate"
+    history: list[dict[str, float]] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        data = asdict(self)
+        data["metrics"], data["train_metrics"] = (
+            self.metrics.as_dict(),
+            self.train_metrics.as_dict(),
+        )
+        return data
+
+    def table(self) -> str:
+        """A short Markdown table of the held-out figures."""
+        m = self.metrics
+        rows = [
+            ("endo-state accuracy (held-out)", f"{100 * m.accuracy:.2f}%"),
+            ("reverse purity (held-out)", f"{100 * m.reverse_purity:.2f}%"),
+            ("state parsimony", f"{m.parsimony:.3f}"),
+            ("dynamics difference error", f"{m.dynamics_error:.2f}%"),
+            ("states explored / codes used", f"{m.states_explored} / {m.codes_used}"),
+            ("wall-clock (collect + train + evaluate)", f"{sum(self.timings.values()):.1f} s"),
+        ]
+        lines = ["| metric | value |", "| --- | --- |"]
+        lines += [f"| {name} | {value} |" for name, value in rows]
+        return "\n".join(lines)
+
+
+def discovery_markdown(
+    report: DiscoveryReport, mapped_codes: int, figures: tuple[str, ...] | list[str] = ()
+) -> str:
+    """A discovery run's figures as Markdown (held-out table, training-block comparison)."""
+    lines = [
+        f"# Latent-state discovery on `{report.env_id}`, objective `{report.objective}`",
+        "",
+        f"kwargs `{json.dumps(report.env_kwargs)}`, {report.samples} random-policy samples, seed "
+        f"{report.seed}; metrics on a fresh held-out trajectory of {report.metrics.steps} steps.",
+        "",
+        report.table(),
+        "",
+        f"Training-block accuracy {100 * report.train_metrics.accuracy:.2f}% (for comparison); "
+        f"best checkpoint at step {report.best_step}; memorisation warning: {report.memorised}; "
+        f"{mapped_codes} codes mapped to states.",
+        "",
+    ]
+    return markdown_document(lines, figures)
+
+
+@dataclass
+class ExploreProgress:
+    """One row of the samples table: after ``samples`` steps, what was explored and coded."""
+
+    samples: int
+    states_explored: int
+    codes_used: int
+
+
+@dataclass
+class ExploreReport:
+    """What an exploration run measured (held-out metrics on the block after the budget)."""
+
+    env_id: str
+    env_kwargs: dict[str, Any]
+    config: dict[str, Any]
+    states_explored: int
+    num_states: int
+    progress: list[ExploreProgress]
+    explored_curve: list[tuple[int, int]]
+    metrics: DiscoveryMetrics | None
+    timings: dict[str, float]
+    visits: list[int] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        data = asdict(self)
+        data["metrics"] = None if self.metrics is None else self.metrics.as_dict()
+        return data
+
+
+def exploration_markdown(
+    report: ExploreReport,
+    planning: PlanningResult | None,
+    random_curve: list[tuple[int, int]],
+    figures: tuple[str, ...] | list[str] = (),
+) -> str:
+    """The run's figures as Markdown: the samples table (the paper's Table 4) and metrics."""
+    m = report.metrics
+    lines = [
+        f"# AC-State exploration on `{report.env_id}` ({report.config['policy']} policy)",
+        "",
+        f"kwargs `{json.dumps(report.env_kwargs)}`, {report.config['samples']} samples, seed "
+        f"{report.config['seed']}; {sum(report.timings.values()) / 60:.1f} min "
+        f"(collect {report.timings['collect']:.0f} s, train {report.timings['train']:.0f} s).",
+        "",
+        f"**States explored: {report.states_explored}/{report.num_states}**; a random walk "
+        f"of the same length: {random_curve[-1][1] if random_curve else 'n/a'}/"
+        f"{report.num_states}.",
+        "",
+        "| samples | ground-truth states explored | learned codes used |",
+        "| --- | --- | --- |",
+        *[f"| {r.samples} | {r.states_explored} | {r.codes_used} |" for r in report.progress],
+        "",
+    ]
+    if m is not None:
+        lines += [
+            f"Held-out block ({m.steps} steps after the budget, never trained on): accuracy "
+            f"{100 * m.accuracy:.2f}%, dynamics difference error {m.dynamics_error:.2f}%, "
+            f"parsimony {m.parsimony:.3f}, {m.codes_used} codes for {m.states_explored} states.",
+            "",
+        ]
+    if planning is not None:
+        lines += [
+            f"Planning: {planning.successes}/{planning.trials} random start-goal trials reached "
+            f"the goal ({100 * planning.success_rate:.1f}%), "
+            f"{planning.mean_steps_over_shortest:.2f}x the shortest path on average.",
+            "",
+        ]
+    return markdown_document(lines, figures)
