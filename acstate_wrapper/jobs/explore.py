@@ -6,8 +6,8 @@ MDP of its codes, and collects more data with goal-seeking trajectories towards 
 visited codes, refitting as the data grows.
 
 * :class:`~acstate_wrapper.planning.goal_seeker.GoalSeeker` is the policy. Each
-  goal-seeking trajectory picks a goal among the codes reachable from the current one with probability proportional to ``1 / visits``,
-  follows closed-loop plans towards it (re-planned every step) and takes **exactly one**
+  goal-seeking trajectory picks a goal among the codes reachable from the current one
+  with probability proportional to ``1 / visits``, follows closed-loop plans towards it (re-planned every step) and takes **exactly one**
   uniformly random action, at a random step before the goal can be reached. Only that
   action is a multi-step inverse target, and its horizon ``k`` is bounded by the steps
   left in its trajectory (the actions after it all serve the same goal).
