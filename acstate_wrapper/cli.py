@@ -217,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="table names, or all (an unknown name lists them; tables run together share runs)",
     )
     b.add_argument("--quick", action="store_true", help="tiny scale, seconds (for tests)")
-    b.add_argument("--out", default="benchmarks/results", help="results folder")
+    b.add_argument("--out", default="runs/bench", help="results folder")
     b.add_argument("--quiet", action="store_true", help="no progress output")
     b.set_defaults(run=bench)
 

@@ -17,7 +17,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from acstate_wrapper.jobs.discover import discover
-from acstate_wrapper.jobs.tables import ARM_FULL, ARM_TRAIN
+from acstate_wrapper.jobs.tables.arm import ARM_FULL, ARM_TRAIN
 
 RESULTS = Path(__file__).parent / "results"
 

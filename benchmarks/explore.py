@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from acstate_wrapper.jobs.explore import ExploreConfig, run_exploration
-from acstate_wrapper.jobs.tables import (
+from acstate_wrapper.jobs.tables.mazes import (
     MAZE_ENV_ID,
     MAZE_KWARGS,
     exploration_config,

@@ -25,7 +25,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import exo_envs  # noqa: F401  (registers the envs)
 from acstate_wrapper import ACStateObservation, VecACStateObservation
-from acstate_wrapper.jobs.tables import ARM_FULL, ARM_TRAIN
+from acstate_wrapper.jobs.tables.arm import ARM_FULL, ARM_TRAIN
 
 ENV_ID = "ExoEnvs/DistractorArmGoal-v0"
 

@@ -7,8 +7,9 @@ import json
 import numpy as np
 
 from acstate_wrapper.cli import main
-from acstate_wrapper.jobs import tables as bench
-from acstate_wrapper.jobs.tables import MAZE_METHODS, TABLES, progress_rows, run_tables
+from acstate_wrapper.jobs.tables import TABLES, run_tables
+from acstate_wrapper.jobs.tables import mazes as bench
+from acstate_wrapper.jobs.tables.mazes import MAZE_METHODS, progress_rows
 from acstate_wrapper.training.objectives import get_objective
 
 MAZE_TABLES = ("codes", "mazes", "samples")

@@ -8,15 +8,15 @@ import numpy as np
 
 from acstate_wrapper.cli import main
 from acstate_wrapper.jobs.discover import collect_runs
-from acstate_wrapper.jobs.tables import (
+from acstate_wrapper.jobs.tables import TABLES
+from acstate_wrapper.jobs.tables.house import (
     HOUSE_ENV_ID,
     HOUSE_FULL,
     HOUSE_KWARGS,
     HOUSE_SEED,
     HOUSE_TRAIN,
-    TABLES,
-    train_and_score,
 )
+from acstate_wrapper.jobs.tables.result import train_and_score
 from acstate_wrapper.metrics import exo_ignoring_accuracy, exo_probe_accuracy
 from exo_envs.house.env import NUM_ELEVATIONS
 

@@ -7,10 +7,11 @@ visited codes, refitting as the data grows.
 
 * :class:`~acstate_wrapper.planning.goal_seeker.GoalSeeker` is the policy. Each
   goal-seeking trajectory picks a goal among the codes reachable from the current one
-  with probability proportional to ``1 / visits``, follows closed-loop plans towards it (re-planned every step) and takes **exactly one**
-  uniformly random action, at a random step before the goal can be reached. Only that
-  action is a multi-step inverse target, and its horizon ``k`` is bounded by the steps
-  left in its trajectory (the actions after it all serve the same goal).
+  with probability proportional to ``1 / visits``, follows closed-loop plans towards it
+  (re-planned every step) and takes **exactly one** uniformly random action, at a random
+  step before the goal can be reached. Only that action is a multi-step inverse target,
+  and its horizon ``k`` is bounded by the steps left in its trajectory (the actions
+  after it all serve the same goal).
 * :func:`explore` runs the loop: ``initial_random`` uniformly random steps, then blocks
   of ``refit_every`` goal-seeking steps, each after a refit of the encoder (warm-started
   weights, a fresh codebook so that new states get new codes). After the budget, a

@@ -1,0 +1,89 @@
+"""The paper's tables, measured beside the paper's numbers: ``acstate bench TABLE``.
+
+Each table is a :class:`Table` in :data:`TABLES`: a function that runs the experiment at
+the paper's scale (or a ``quick`` one for tests, in seconds) and returns a
+:class:`TableResult`, which writes ``bench_<name>.md`` and ``bench_<name>.json`` (plus
+any figures) into a results folder (``--out``, default ``runs/bench/``). Adding a table
+is adding one entry.
+
+* ``arm``: the robot-arm table (paper, Table 5) on ``ExoEnvs/DistractorArmSmall-v0``:
+  image reconstruction error, endo-state accuracy and dynamics difference error of
+  AC-State and each baseline, all with the same encoder and bottleneck; with the
+  co-occurrence maps and latent reconstructions of every method side by side.
+* ``housenav``: the house-navigation experiment (paper: Matterport) on a small
+  ``ExoEnvs/HouseNav-v0`` house: viewpoint accuracy, exogenous-noise-ignoring accuracy
+  (of an elevation probe on the codes), state parsimony and DDE of AC-State and the
+  paper's baselines.
+* ``mazes``: the reset-maze baselines (paper, Table 2) on ``ExoEnvs/ResetMaze-v0``:
+  true states explored in 25,000 samples of planned exploration (Algorithm 2) and
+  held-out DDE when each objective's encoder drives the planner.
+* ``codes``: the number-of-codes ablation (paper, Table 3): AC-State's planned
+  exploration with 50, 60, 70 and 80 codes.
+* ``samples``: the exploration progress (paper, Table 4): states explored and codes used
+  after each refit of one AC-State run.
+
+Tables requested together (``acstate bench codes samples``, or ``all``) share their runs:
+AC-State's exploration at 80 codes serves ``codes``, ``samples`` and the AC-State row of
+``mazes``.
+
+Example:
+    >>> sorted(TABLES)
+    ['arm', 'codes', 'housenav', 'mazes', 'samples']
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from acstate_wrapper.jobs.tables.arm import arm_table
+from acstate_wrapper.jobs.tables.house import house_table
+from acstate_wrapper.jobs.tables.mazes import _EXPLORATIONS, codes_table, mazes_table, samples_table
+from acstate_wrapper.jobs.tables.result import Table, TableResult
+
+DEFAULT_OUT = Path("runs/bench")
+
+
+TABLES: dict[str, Table] = {
+    "arm": Table("robot arm: reconstruction error, accuracy, DDE per method", arm_table),
+    "housenav": Table(
+        "house navigation: viewpoint and exo-noise-ignoring accuracy, parsimony, DDE",
+        house_table,
+    ),
+    "mazes": Table("reset maze: states explored and DDE of each method's exploration", mazes_table),
+    "codes": Table("reset maze: states explored and DDE with 50 to 80 codes", codes_table),
+    "samples": Table("reset maze: states explored and codes used as samples grow", samples_table),
+}
+"""Registered tables by name; ``acstate bench all`` runs every one."""
+
+
+def get_table(name: str) -> Table:
+    """The registered table ``name``; unknown names list the valid ones."""
+    if name not in TABLES:
+        raise ValueError(f"unknown table {name!r}; choose one of {[*sorted(TABLES), 'all']}")
+    return TABLES[name]
+
+
+def run_tables(
+    name: str | Sequence[str],
+    quick: bool = False,
+    out: str | Path = DEFAULT_OUT,
+    progress: bool = True,
+) -> list[TableResult]:
+    """Run table ``name`` (several names, or ``"all"``), write their files under ``out``,
+    return the results. Tables run together share their exploration runs."""
+    requested = [name] if isinstance(name, str) else list(name)
+    names = sorted(TABLES) if "all" in requested else requested
+    for table_name in names:
+        get_table(table_name)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    results = []
+    try:
+        for table_name in dict.fromkeys(names):
+            result = TABLES[table_name].run(quick, out, progress)
+            result.write(out)
+            results.append(result)
+    finally:
+        _EXPLORATIONS.clear()
+    return results

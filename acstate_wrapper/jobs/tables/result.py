@@ -1,0 +1,130 @@
+"""A measured table and its Markdown/JSON files; the budget of a table; training and
+scoring one objective for a table."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from acstate_wrapper.data import Trajectory
+from acstate_wrapper.jobs.discover import score
+from acstate_wrapper.metrics import (
+    DiscoveryMetrics,
+)
+from acstate_wrapper.training.trainer import TrainConfig, TrainResult, train
+
+
+@dataclass
+class TableResult:
+    """A measured table: one row per method, measured columns beside the paper's.
+
+    Attributes:
+        name: the table's key in :data:`TABLES`.
+        title: a heading for the Markdown file.
+        command: the command that reproduces it.
+        columns: ``(key, heading, format)`` of each measured column; the paper's value of
+            column ``key`` is ``paper[method][key]`` and shows beside it.
+        rows: ``{"method": label, key: value, ...}`` per method.
+        paper: the paper's numbers by method label (missing ones print as "-").
+        notes: lines printed under the table.
+        figures: file names (in the results folder) shown under the notes.
+        paper_keys: the columns shown beside a paper column; None means those the paper
+            has a number for in some row (a paper that reports a column only as a figure
+            lists it here, and every cell of its paper column prints "-").
+        row_heading: the heading of the first column (what a row is).
+    """
+
+    name: str
+    title: str
+    command: str
+    columns: list[tuple[str, str, str]]
+    rows: list[dict[str, Any]]
+    paper: dict[str, dict[str, float]]
+    notes: list[str] = field(default_factory=list)
+    figures: list[str] = field(default_factory=list)
+    paper_keys: list[str] | None = None
+    row_heading: str = "method"
+
+    def markdown(self) -> str:
+        in_paper = (
+            {key for numbers in self.paper.values() for key in numbers}
+            if self.paper_keys is None
+            else set(self.paper_keys)
+        )
+        header = [self.row_heading]
+        for key, heading, _ in self.columns:
+            header += (
+                [f"{heading} (measured)", f"{heading} (paper)"] if key in in_paper else [heading]
+            )
+        lines = [
+            f"# {self.title}",
+            "",
+            f"Produced by `{self.command}`.",
+            "",
+            "| " + " | ".join(header) + " |",
+            "| " + " | ".join("---" for _ in header) + " |",
+        ]
+        for row in self.rows:
+            paper = self.paper.get(row["method"], {})
+            cells = [row["method"]]
+            for key, _, fmt in self.columns:
+                cells.append(format(row[key], fmt))
+                if key in in_paper:
+                    cells.append(format(paper[key], fmt) if key in paper else "-")
+            lines.append("| " + " | ".join(cells) + " |")
+        for note in self.notes:  # one paragraph each
+            lines += ["", note]
+        lines += ["", *[f"![{name}]({name})" for name in self.figures], ""]
+        return "\n".join(lines)
+
+    def write(self, out: Path) -> tuple[Path, Path]:
+        """``bench_<name>.md`` and ``bench_<name>.json`` under ``out``."""
+        out.mkdir(parents=True, exist_ok=True)
+        md, js = out / f"bench_{self.name}.md", out / f"bench_{self.name}.json"
+        md.write_text(self.markdown())
+        js.write_text(json.dumps(asdict(self), indent=2))
+        return md, js
+
+
+@dataclass(frozen=True)
+class Table:
+    """A registered table: ``run(quick, out, progress) -> TableResult``."""
+
+    summary: str
+    run: Callable[[bool, Path, bool], TableResult]
+
+
+def train_and_score(
+    objective: str,
+    base: TrainConfig,
+    scale: Scale,
+    env: gym.Env,
+    train_traj: Trajectory,
+    held_out: Trajectory,
+    progress: bool,
+) -> tuple[TrainResult, DiscoveryMetrics, np.ndarray, np.ndarray]:
+    """Train ``objective`` with ``base`` at ``scale``'s budget; score it on ``held_out``.
+
+    Returns the training result, the held-out metrics and the codes of both runs.
+    """
+    config = replace(base, objective=objective, steps=scale.steps, batch_size=scale.batch_size)
+    result = train(train_traj, config, env.observation_space, progress=progress)
+    metrics, _, train_codes, test_codes = score(result.model, train_traj, held_out, env)
+    return result, metrics, train_codes, test_codes
+
+
+@dataclass(frozen=True)
+class Scale:
+    """Samples and training budget of a table: training and held-out steps, gradient
+    steps at most and pairs per step."""
+
+    samples: int
+    eval_samples: int
+    steps: int
+    batch_size: int = 128
