@@ -29,6 +29,8 @@ import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
+from exo_envs.validation import check_int
+
 FORMAT_VERSION = 1
 
 
@@ -161,8 +163,7 @@ class Trajectory:
         """
         if not 0.0 < val_fraction < 1.0:
             raise ValueError(f"val_fraction must be in (0, 1), got {val_fraction}")
-        if isinstance(blocks, bool) or not isinstance(blocks, int) or blocks < 1:
-            raise ValueError(f"blocks must be an int >= 1, got {blocks!r}")
+        blocks = check_int(blocks, "blocks", low=1)
         if blocks == 1:
             cut = round(len(self) * (1.0 - val_fraction))
             return self.slice(0, cut), self.slice(cut, len(self))

@@ -101,7 +101,8 @@ def state_parsimony(codes: np.ndarray, endo: np.ndarray) -> float:
     return len(np.unique(endo)) / len(np.unique(codes))
 
 
-def _normalise(counts: np.ndarray) -> np.ndarray:
+def normalise_counts(counts: np.ndarray) -> np.ndarray:
+    """Counts as probabilities over the last axis; all-zero rows stay zero."""
     totals = counts.sum(axis=-1, keepdims=True)
     return np.divide(counts, totals, out=np.zeros(counts.shape), where=totals > 0)
 
@@ -113,7 +114,7 @@ def dynamics_difference_error(
     true_next: np.ndarray | None = None,
     valid: np.ndarray | None = None,
 ) -> float:
-    """Dynamics difference error in percent (spec section 5).
+    """Dynamics difference error in percent (the paper's DDE).
 
     For every visited endo (state, action) pair, the learned prediction
     ``P^(g'|g,a) = sum_c P(c|g) sum_c' P(c'|c,a) P(g'|c')`` (all from counts over these
@@ -138,11 +139,11 @@ def dynamics_difference_error(
     g, a, g2 = endo[:-1][mask], actions[mask], endo[1:][mask]
     c, c2 = codes[:-1][mask], codes[1:][mask]
 
-    p_code_given_endo = _normalise(cooccurrence(g, c, n_endo, n_codes).astype(float))
-    p_endo_given_code = _normalise(cooccurrence(endo, codes, n_endo, n_codes).T.astype(float))
+    p_code_given_endo = normalise_counts(cooccurrence(g, c, n_endo, n_codes).astype(float))
+    p_endo_given_code = normalise_counts(cooccurrence(endo, codes, n_endo, n_codes).T.astype(float))
     code_counts = np.zeros((n_codes, n_actions, n_codes))
     np.add.at(code_counts, (c, a, c2), 1.0)
-    p_next_code = _normalise(code_counts)
+    p_next_code = normalise_counts(code_counts)
     predicted = np.einsum("gc,cad,dh->gah", p_code_given_endo, p_next_code, p_endo_given_code)
 
     visited = np.zeros((n_endo, n_actions), dtype=bool)
@@ -150,7 +151,7 @@ def dynamics_difference_error(
     if true_next is None:
         true_counts = np.zeros((n_endo, n_actions, n_endo))
         np.add.at(true_counts, (g, a, g2), 1.0)
-        truth = _normalise(true_counts)
+        truth = normalise_counts(true_counts)
     else:
         truth = np.zeros((n_endo, n_actions, n_endo))
         gs, acts = np.nonzero(visited)

@@ -1,4 +1,4 @@
-"""AC-State on a small house (issue 8): the viewpoint kept, the camera elevation dropped."""
+"""AC-State on a small house: the viewpoint kept, the camera elevation dropped."""
 
 from __future__ import annotations
 

@@ -159,9 +159,9 @@ def test_bad_updates_raise_and_name_the_problem(args, error, match):
 
 
 def test_bad_constructor_and_query_arguments():
-    with pytest.raises(ValueError, match="n_codes must be a positive int"):
+    with pytest.raises(ValueError, match="n_codes must be >= 1"):
         LatentMDP(0, 2)
-    with pytest.raises(ValueError, match="n_actions"):
+    with pytest.raises(TypeError, match="n_actions must be an integer"):
         LatentMDP(3, True)
     with pytest.raises(ValueError, match="one more code than actions"):
         LatentMDP.from_codes(np.array([0, 1]), np.array([0, 1]), 2, 2)
@@ -170,7 +170,7 @@ def test_bad_constructor_and_query_arguments():
     mdp = LatentMDP(3, 2)
     with pytest.raises(ValueError, match=r"use 0\.\.2"):
         mdp.reachable_from(3)
-    with pytest.raises(TypeError, match="int code"):
+    with pytest.raises(TypeError, match="code must be an integer"):
         mdp.reachable_from(1.0)
     with pytest.raises(ValueError, match="gamma"):
         mdp.value_iteration(np.zeros((3, 2)), gamma=1.0)

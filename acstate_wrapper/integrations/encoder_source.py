@@ -65,11 +65,11 @@ def code_space(n_codes: int, one_hot: bool) -> spaces.Space:
 
 
 def load_frozen(checkpoint: PathLike) -> ACStateModel:
-    """Load a frozen encoder in eval mode; refuse one saved before quantisation started."""
+    """Load a frozen encoder in eval mode; refuse one saved before quantization started."""
     model = load_model(checkpoint)
     if not bool(model.quantizer.initialised):
         raise CheckpointError(
-            f"{checkpoint}: the encoder was saved before quantisation started (its codebook "
+            f"{checkpoint}: the encoder was saved before quantization started (its codebook "
             "is not initialised), so it has no discrete codes; save the model that "
             "acstate_wrapper.training.train returns, or train for more steps"
         )

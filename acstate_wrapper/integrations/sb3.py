@@ -86,8 +86,8 @@ class ACStateFeaturesExtractor(BaseFeaturesExtractor):
     """A pretrained AC-State encoder inside an SB3 policy.
 
     The features are the encoder's latent vectors (``features_dim = latent_dim``): the
-    quantised code vectors (``features="quantized"``, the latent state itself) or the
-    Gaussian means before quantisation (``"continuous"``, smoother to fine-tune).
+    quantized code vectors (``features="quantized"``, the latent state itself) or the
+    Gaussian means before quantization (``"continuous"``, smoother to fine-tune).
 
     The encoder always keeps its pretrained weights and stays in evaluation mode (its
     training mode would add bottleneck noise and move the codebook): SB3's

@@ -1,7 +1,7 @@
-"""The information bottleneck: a Gaussian VIB, then a discrete quantiser.
+"""The information bottleneck: a Gaussian VIB, then a discrete quantizer.
 
 The paper passes the encoder's features through a Gaussian variational information
-bottleneck (Alemi et al.) and then vector quantisation (van den Oord et al.): the first
+bottleneck (Alemi et al.) and then vector quantization (van den Oord et al.): the first
 makes the representation cheap in bits, the second turns it into a discrete latent
 state. Both are written here rather than taken from a library because AC-State needs
 three things at once that are small to write and awkward to get from one: exact
@@ -26,7 +26,7 @@ class BottleneckConfig:
 
     Attributes:
         latent_dim: size of the Gaussian latent and of each code vector.
-        quantizer: ``"vq"`` (EMA vector quantisation) or ``"fsq"`` (finite scalar).
+        quantizer: ``"vq"`` (EMA vector quantization) or ``"fsq"`` (finite scalar).
         n_codes: codebook size for ``"vq"`` (use more than the expected state count).
         fsq_levels: levels per dimension for ``"fsq"`` (``n_codes`` is their product).
         ema_decay: EMA decay of the VQ codebook.
@@ -51,8 +51,8 @@ class BottleneckConfig:
 class GaussianBottleneck(nn.Module):
     """Features -> the mean and log-variance of a Gaussian latent, with its per-row KL.
 
-    The quantiser acts on the mean, so codes are deterministic; the noise is added to the
-    quantised vector (:meth:`noisy`) during training, which is what limits the
+    The quantizer acts on the mean, so codes are deterministic; the noise is added to the
+    quantized vector (:meth:`noisy`) during training, which is what limits the
     information the inverse model can read from a code.
     """
 
@@ -76,7 +76,7 @@ class GaussianBottleneck(nn.Module):
 
 @dataclass
 class Quantized:
-    """A quantiser's output: straight-through vectors, code ids, per-row commitment loss."""
+    """A quantizer's output: straight-through vectors, code ids, per-row commitment loss."""
 
     vectors: torch.Tensor
     codes: torch.Tensor
@@ -84,7 +84,7 @@ class Quantized:
 
 
 class VectorQuantizer(nn.Module):
-    """EMA vector quantisation with k-means initialisation, merging and dead-code restarts.
+    """EMA vector quantization with k-means initialisation, merging and dead-code restarts.
 
     Until :meth:`initialise` is called (the trainer does so after a warm-up) it passes
     vectors through unchanged, so the encoder first learns features worth clustering.
@@ -114,9 +114,9 @@ class VectorQuantizer(nn.Module):
         codes = self.assign(z.detach())
         if self.training:
             self._ema_update(z.detach(), codes)
-        quantised = self.codebook[codes]
-        commitment = (z - quantised.detach()).pow(2).mean(-1)
-        return Quantized(z + (quantised - z).detach(), codes, commitment)
+        quantized = self.codebook[codes]
+        commitment = (z - quantized.detach()).pow(2).mean(-1)
+        return Quantized(z + (quantized - z).detach(), codes, commitment)
 
     @torch.no_grad()
     def initialise(self, z: torch.Tensor, iterations: int = 20) -> None:
@@ -186,7 +186,7 @@ class VectorQuantizer(nn.Module):
 
 
 def _passthrough(z: torch.Tensor) -> Quantized:
-    """Before quantisation starts: vectors unchanged, code 0, no commitment."""
+    """Before quantization starts: vectors unchanged, code 0, no commitment."""
     shape = z.shape[:-1]
     return Quantized(z, torch.zeros(shape, dtype=torch.long), z.new_zeros(shape))
 
@@ -206,7 +206,7 @@ def _kmeans_pp_seeds(z: torch.Tensor, k: int) -> torch.Tensor:
 
 
 class FiniteScalarQuantizer(nn.Module):
-    """Finite scalar quantisation (Mentzer et al.): round each bounded dimension to levels."""
+    """Finite scalar quantization (Mentzer et al.): round each bounded dimension to levels."""
 
     def __init__(self, dim: int, levels: tuple[int, ...]) -> None:
         super().__init__()

@@ -332,7 +332,7 @@ class TileTokenEncoder(_Scaled):
         """``[B, n_tiles, out_dim]`` per-token features, or ``[B, out_dim]`` for tile ``only``.
 
         Without token mixing the tiles never interact, so encoding one tile costs a
-        ``n_tiles``-th of encoding them all (the selected tile, once quantising).
+        ``n_tiles``-th of encoding them all (the selected tile, once quantizing).
         """
         if only is not None and not self.token_mixing:
             token = self.embed(self.tokens(obs, only, from_prepared))

@@ -1,4 +1,4 @@
-"""The AC-State model: encoder -> Gaussian bottleneck -> quantiser, and the inverse head.
+"""The AC-State model: encoder -> Gaussian bottleneck -> quantizer, and the inverse head.
 
 ``f(x)`` is the discrete code; the multi-step inverse head predicts the first action
 ``a_t`` from ``(f(x_t), f(x_{t+k}), k)``. A baseline objective's own head (decoder,
@@ -48,7 +48,7 @@ class ModelConfig:
 
 @dataclass
 class Encoded:
-    """One encoding pass: quantised vectors, codes and the per-row bottleneck losses."""
+    """One encoding pass: quantized vectors, codes and the per-row bottleneck losses."""
 
     quantized: Quantized
     kl: torch.Tensor
@@ -125,14 +125,14 @@ class ACStateModel(nn.Module):
         return self.encoder(obs, from_prepared=from_prepared)
 
     def features(self, obs: torch.Tensor, from_prepared: bool = False) -> torch.Tensor:
-        """The Gaussian means before quantisation (what the codebook clusters).
+        """The Gaussian means before quantization (what the codebook clusters).
 
         ``from_prepared``: ``obs`` went through ``encoder.prepared`` already.
         """
         return self.gaussian(self._encoder_features(obs, from_prepared, one_token=True))[0]
 
     def forward_encode(self, obs: torch.Tensor, from_prepared: bool = False) -> Encoded:
-        """Codes and bottleneck terms; ``[B, n_tiles, ...]`` for tokens before quantising.
+        """Codes and bottleneck terms; ``[B, n_tiles, ...]`` for tokens before quantizing.
 
         ``from_prepared``: ``obs`` went through ``encoder.prepared`` already.
         """
@@ -145,7 +145,7 @@ class ACStateModel(nn.Module):
     def inverse_logits(
         self, now: torch.Tensor, later: torch.Tensor, k: torch.Tensor
     ) -> torch.Tensor:
-        """Action logits from the quantised vectors of ``x_t`` and ``x_{t+k}``.
+        """Action logits from the quantized vectors of ``x_t`` and ``x_{t+k}``.
 
         Per-token vectors ``[B, n_tiles, D]`` give per-token logits ``[B, n_tiles, A]``.
         """

@@ -43,6 +43,7 @@ import numpy as np
 from acstate_wrapper.planning.goal_seeker import GoalSeeker
 from acstate_wrapper.planning.latent_mdp import LatentMDP
 from acstate_wrapper.planning.planner import Planner
+from exo_envs.validation import check_int
 
 EXPLORATION = ("random", "goals")
 FORMAT_VERSION = 1
@@ -161,10 +162,7 @@ class TabularPlannerAgent:
             )
         if int(space.start) != 0:
             raise ValueError(f"the env's Discrete action space must start at 0, got {space}")
-        if isinstance(total_timesteps, bool) or not isinstance(total_timesteps, int):
-            raise TypeError(f"total_timesteps must be an int, got {total_timesteps!r}")
-        if total_timesteps < 1:
-            raise ValueError(f"total_timesteps must be >= 1, got {total_timesteps}")
+        total_timesteps = check_int(total_timesteps, "total_timesteps", low=1)
         if exploration not in EXPLORATION:
             raise ValueError(f"exploration must be one of {EXPLORATION}, got {exploration!r}")
         obs, _ = env.reset(seed=int(self.rng.integers(2**31)))

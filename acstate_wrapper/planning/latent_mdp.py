@@ -29,14 +29,11 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse import csgraph
 
+from acstate_wrapper.metrics import normalise_counts
+from exo_envs.validation import check_int
+
 if TYPE_CHECKING:
     import networkx as nx
-
-
-def _check_positive_int(value: Any, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive int, got {value!r}")
-    return int(value)
 
 
 class LatentMDP:
@@ -59,8 +56,8 @@ class LatentMDP:
     """
 
     def __init__(self, n_codes: int, n_actions: int) -> None:
-        self._n_codes = _check_positive_int(n_codes, "n_codes")
-        self._n_actions = _check_positive_int(n_actions, "n_actions")
+        self._n_codes = check_int(n_codes, "n_codes", low=1)
+        self._n_actions = check_int(n_actions, "n_actions", low=1)
         self._counts = np.zeros((self._n_codes, self._n_actions, self._n_codes), dtype=np.int64)
 
     @classmethod
@@ -143,8 +140,7 @@ class LatentMDP:
 
     def transition_probs(self) -> np.ndarray:
         """``float64[n_codes, n_actions, n_codes]``: ``T(c' | c, a)``; zero rows where unseen."""
-        totals = self.action_counts()[..., None]
-        return np.divide(self._counts, totals, out=np.zeros(self._counts.shape), where=totals > 0)
+        return normalise_counts(self._counts)
 
     def visit_counts(self) -> np.ndarray:
         """``int64[n_codes]``: how often a recorded transition entered each code.
@@ -169,8 +165,7 @@ class LatentMDP:
 
     def check_code(self, code: Any, name: str = "code") -> int:
         """``code`` as an ``int``, or raise naming the valid range."""
-        if isinstance(code, bool) or not isinstance(code, (int, np.integer)):
-            raise TypeError(f"{name} must be an int code, got {code!r}")
+        code = check_int(code, name)
         if not 0 <= code < self._n_codes:
             raise ValueError(
                 f"{name}={code} is not a code of this model: use 0..{self._n_codes - 1}"

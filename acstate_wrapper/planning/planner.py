@@ -45,7 +45,9 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse import csgraph
 
+from acstate_wrapper.metrics import normalise_counts
 from acstate_wrapper.planning.latent_mdp import LatentMDP
+from exo_envs.validation import check_int
 
 METHODS = ("monte_carlo", "neg_log_prob")
 
@@ -96,10 +98,7 @@ class Planner:
             raise TypeError(f"mdp must be a LatentMDP, got {type(mdp).__name__}")
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-        if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)):
-            raise TypeError(f"n_samples must be an int, got {n_samples!r}")
-        if n_samples < 1:
-            raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+        n_samples = check_int(n_samples, "n_samples", low=1)
         if not 0.0 <= min_prob < 1.0:
             raise ValueError(f"min_prob must be in [0, 1), got {min_prob}")
         self.mdp = mdp
@@ -207,8 +206,7 @@ class Planner:
     def _neg_log_prob_costs(self, code: int, goal: int) -> np.ndarray:
         n_codes = self.mdp.n_codes
         counts = self._planning_counts()
-        totals = counts.sum(axis=2, keepdims=True)
-        probs = np.divide(counts, totals, out=np.zeros(counts.shape), where=totals > 0)
+        probs = normalise_counts(counts)
         with np.errstate(divide="ignore"):
             step_costs = 1.0 - np.log(probs)  # inf where a transition was never seen
         edge_costs = step_costs.min(axis=1)  # [c, c'], best action per edge

@@ -15,7 +15,7 @@ encoder and bottleneck, so in the paper's tables only the objective differs:
 * ``contrastive``: temporal InfoNCE, ``f(x_t)`` against ``f(x_{t+k})`` among the batch;
 * ``simclr``: InfoNCE between two augmentations (shift, brightness) of ``x_t``.
 
-Before quantisation the tile-token encoder gives one vector per tile ``[B, n_tiles, D]``;
+Before quantization the tile-token encoder gives one vector per tile ``[B, n_tiles, D]``;
 every loss is then computed per token and averaged with the selection gate's weights
 (:func:`token_average`), as the inverse loss is.
 

@@ -51,22 +51,22 @@ class TrainConfig:
         lr: Adam learning rate.
         kl_weight: weight of the Gaussian bottleneck's KL (reached after warm-up).
         kl_warmup: fraction of ``steps`` over which the KL weight rises from 0, starting
-            when quantisation starts (a KL from the first step collapses the posterior
+            when quantization starts (a KL from the first step collapses the posterior
             before the inverse model has found any signal).
-        commitment_weight: weight of the quantiser's commitment loss.
-        quantize_after: fraction of ``steps`` trained without quantisation (warm-up);
+        commitment_weight: weight of the quantizer's commitment loss.
+        quantize_after: fraction of ``steps`` trained without quantization (warm-up);
             then the codebook starts from k-means on the learned features.
         warmup_k: the largest horizon used during the warm-up, where short horizons give
             the strongest signal for finding the controlled features.
-        short_k_fraction: once quantising, the fraction of each batch still drawn with
+        short_k_fraction: once quantizing, the fraction of each batch still drawn with
             ``k <= warmup_k``. Long horizons alone barely penalise merging two
             neighbouring states, so as the KL grows the codes of neighbours would merge;
             short ones keep every state the actions can tell apart.
-        settle: fraction of ``steps``, from the start of quantisation, during which the
+        settle: fraction of ``steps``, from the start of quantization, during which the
             encoder is frozen while the inverse head adapts to the codes and to horizons
             up to ``max_k`` (the head's first large gradients would otherwise push
             features across code boundaries and merge states for good).
-        finetune_lr: the encoder's learning rate once quantising, as a fraction of
+        finetune_lr: the encoder's learning rate once quantizing, as a fraction of
             ``lr``: codes stay put while the KL and the long horizons refine them.
         merge_tolerance: codes closer than this many noise standard deviations of the
             Gaussian bottleneck are merged at every validation (they carry nothing the
@@ -79,7 +79,7 @@ class TrainConfig:
             :meth:`~acstate_wrapper.data.Trajectory.split`).
         eval_every: steps between validations.
         patience: validations without improvement before stopping (counted once
-            quantisation is on).
+            quantization is on).
         memorisation_gap: held-out minus training loss (nats) that triggers a warning.
         seed: seeds torch and the pair sampler.
         num_threads: torch CPU threads; None uses :func:`default_num_threads`.
@@ -175,7 +175,7 @@ def model_config_for(
 
 def _optimiser(model: ACStateModel, lr: float) -> torch.optim.Adam:
     """Adam with the encoder and Gaussian bottleneck in group 0 (their rate changes once
-    quantising, see :class:`TrainConfig`) and the inverse head in group 1."""
+    quantizing, see :class:`TrainConfig`) and the inverse head in group 1."""
     encoder = [*model.encoder.parameters(), *model.gaussian.parameters()]
     ids = {id(p) for p in encoder}
     rest = [p for p in model.parameters() if id(p) not in ids]
@@ -199,7 +199,7 @@ def _check_trajectory(trajectory: Trajectory, config: TrainConfig) -> None:
 class Trainer:
     """One training run, phase by phase (see the module docstring and :class:`TrainConfig`).
 
-    * **warm-up**: the encoder learns without quantisation from short horizons; the tile
+    * **warm-up**: the encoder learns without quantization from short horizons; the tile
       selection gate follows the tiles' held-out losses;
     * **codebook start**: k-means on the learned features, once the warm-up has passed
       and the gate has settled (:meth:`_warm_up_done`);
@@ -252,10 +252,10 @@ class Trainer:
         self.restarts = UntilStep(config.restart_until * config.steps)
         self.history: list[dict[str, float]] = []
         self.running_loss = 0.0
-        self._quantising_from(0)  # a warm-started model is quantising already
+        self._quantizing_from(0)  # a warm-started model is quantizing already
 
     # ------------------------------------------------------------ schedules
-    def _quantising_from(self, step: int) -> None:
+    def _quantizing_from(self, step: int) -> None:
         """The schedules that start with the codebook: the KL ramp and the encoder's rate."""
         config = self.config
         self.kl_ramp = LinearRamp(step, config.kl_warmup * config.steps)
@@ -264,7 +264,7 @@ class Trainer:
         )
 
     @property
-    def quantising(self) -> bool:
+    def quantizing(self) -> bool:
         return bool(self.model.quantizer.initialised)
 
     # ------------------------------------------------------------ the loop
@@ -277,7 +277,7 @@ class Trainer:
             self._gradient_step(step)
             if step % config.eval_every and step != config.steps:
                 continue
-            if not self.quantising:
+            if not self.quantizing:
                 if self.model.tokenised:
                     self.model.encoder.point_gate(self.val_probe.token_losses(self.model))
                 continue
@@ -302,14 +302,14 @@ class Trainer:
     def _begin_step(self, step: int) -> None:
         """Restart window, codebook start and the encoder's learning rate at ``step``."""
         self.model.quantizer.restarts_enabled = self.restarts(step)
-        if not self.quantising and self._warm_up_done(step):
+        if not self.quantizing and self._warm_up_done(step):
             self._start_codebook()
-            self._quantising_from(step)
-        if self.quantising:
+            self._quantizing_from(step)
+        if self.quantizing:
             self.optimiser.param_groups[0]["lr"] = self.encoder_lr(step)
 
     def _warm_up_done(self, step: int) -> bool:
-        """Quantise once ``quantize_after`` has passed and, for tile tokens, the selection
+        """Quantize once ``quantize_after`` has passed and, for tile tokens, the selection
         gate has settled on one tile (weight above 0.9), or at the latest at half-way."""
         config = self.config
         if step <= config.quantize_after * config.steps:
@@ -333,11 +333,11 @@ class Trainer:
 
     def _batch(self) -> PairBatch:
         """Pairs with ``k <= warmup_k`` while warming up (their inverse signal is the
-        strongest); once quantising, ``short_k_fraction`` of them still are, the rest
+        strongest); once quantizing, ``short_k_fraction`` of them still are, the rest
         reach ``max_k``."""
         config = self.config
         n_short = config.batch_size
-        if self.quantising:
+        if self.quantizing:
             n_short = round(config.batch_size * config.short_k_fraction)
         short_k = min(config.max_k, config.warmup_k)
         return self.train_pairs.mixed_horizons(
@@ -347,7 +347,7 @@ class Trainer:
     def _gradient_step(self, step: int) -> None:
         config = self.config
         terms = self.objective(self.model, self._batch())
-        kl_weight = config.kl_weight * (self.kl_ramp(step) if self.quantising else 0.0)
+        kl_weight = config.kl_weight * (self.kl_ramp(step) if self.quantizing else 0.0)
         loss = (
             sum(value for name, value in terms.items() if name not in ("kl", "commitment"))
             + kl_weight * terms["kl"]

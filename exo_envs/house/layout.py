@@ -37,6 +37,7 @@ from functools import cached_property
 import numpy as np
 
 from exo_envs.grid import MOVE_DELTAS, reachable_states
+from exo_envs.validation import check_int
 
 MOVE_NAMES = ("north", "south", "west", "east")
 """The compass moves, in the order of :data:`exo_envs.grid.MOVE_DELTAS` (up, down, ...)."""
@@ -172,12 +173,8 @@ def generate_house(num_rooms: int = 5, seed: int = 0) -> HouseLayout:
         >>> house.num_viewpoints > 8, house.shape == generate_house(2, seed=0).shape
         (True, True)
     """
-    if isinstance(num_rooms, bool) or not isinstance(num_rooms, (int, np.integer)):
-        raise TypeError(f"num_rooms must be an int, got {num_rooms!r}")
-    if not 1 <= num_rooms <= MAX_ROOMS:
-        raise ValueError(f"num_rooms must be in [1, {MAX_ROOMS}] (a letter each), got {num_rooms}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise TypeError(f"house_seed must be an int, got {seed!r}")
+    num_rooms = check_int(num_rooms, "num_rooms", low=1, high=MAX_ROOMS)  # a letter each
+    seed = check_int(seed, "house_seed")
     rng = np.random.default_rng(seed)
 
     slots: list[tuple[int, int]] = [(0, 0)]

@@ -42,7 +42,7 @@ HOUSE_TRAIN = TrainConfig(
 )
 """AC-State's settings. The elevation changes more pixels than a move does, so the
 warm-up's k-means splits each viewpoint by elevation; the encoder keeps learning once
-quantising (``finetune_lr=1``) so the KL can pull those codes together until they merge.
+quantizing (``finetune_lr=1``) so the KL can pull those codes together until they merge.
 The window is narrow and seed-dependent (measured, seeds 0-3 at KL 0.005 / 0.007 /
 0.008 / 0.01: elevation splits kept at 0.005, neighbouring viewpoints merged at 0.01 for
 seeds 0 and 2; at 0.007 seed 0 gives 100% viewpoint and 91% exo-ignoring accuracy, seed
