@@ -86,8 +86,8 @@ class ObservationDecoder(nn.Module):
             if actions is None:
                 raise ValueError("a forward decoder predicts from the code *and* the action")
             one_hot = F.one_hot(actions, self.n_actions).to(vectors.dtype)
-            if vectors.dim() == 3:
-                one_hot = one_hot.unsqueeze(1).expand(-1, vectors.shape[1], -1)
+            tokens = (1,) * (vectors.dim() - 2)  # per-token vectors share the row's action
+            one_hot = one_hot.view(len(actions), *tokens, -1).expand(*vectors.shape[:-1], -1)
             vectors = torch.cat([vectors, one_hot], dim=-1)
         return self.net(vectors)
 

@@ -111,6 +111,13 @@ class ACStateModel(nn.Module):
         """Whether the encoder yields one feature vector per tile (see TileTokenEncoder)."""
         return isinstance(self.encoder, TileTokenEncoder)
 
+    @property
+    def per_token(self) -> bool:
+        """Whether encoding yields one vector per tile, ``[B, n_tiles, D]`` (a tile-token
+        encoder before quantization, while the selection gate is still moving), rather
+        than one pooled vector per observation, ``[B, D]``. Every loss reads this flag."""
+        return self.tokenised and not bool(self.quantizer.initialised)
+
     def code_columns(self) -> slice | None:
         """The observation columns (axis 2) a code depends on; None: the whole observation."""
         return self.encoder.code_columns() if self.tokenised else None
@@ -136,7 +143,7 @@ class ACStateModel(nn.Module):
 
         ``from_prepared``: ``obs`` went through ``encoder.prepared`` already.
         """
-        one_token = bool(self.quantizer.initialised)
+        one_token = not self.per_token
         mu, log_var, kl = self.gaussian(self._encoder_features(obs, from_prepared, one_token))
         quantized = self.quantizer(mu)
         quantized.vectors = self.gaussian.noisy(quantized.vectors, log_var)
@@ -150,7 +157,7 @@ class ACStateModel(nn.Module):
         Per-token vectors ``[B, n_tiles, D]`` give per-token logits ``[B, n_tiles, A]``.
         """
         k_vec = self.k_embed(k)
-        if now.dim() == 3:
+        if self.per_token:
             k_vec = k_vec.unsqueeze(1).expand(-1, now.shape[1], -1)
         return self.inverse_head(torch.cat([now, later, k_vec], dim=-1))
 

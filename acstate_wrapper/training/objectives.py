@@ -78,6 +78,7 @@ def autoencoder(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor
     now, later = encode_pair(model, batch)
     decoder = _head(model, "decoder")
     error = _squared_error(
+        model,
         decoder(torch.cat([now.quantized.vectors, later.quantized.vectors])),
         decoder.target(torch.cat([batch.now, batch.later])),
     )
@@ -90,7 +91,7 @@ def forward_model(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tens
     now, later = encode_pair(model, batch)
     decoder = _head(model, "forward")
     error = _squared_error(
-        decoder(now.quantized.vectors, batch.actions), decoder.target(batch.later)
+        model, decoder(now.quantized.vectors, batch.actions), decoder.target(batch.later)
     )
     return {"forward": token_average(model, error), **bottleneck_terms(now, later)}
 
@@ -124,7 +125,7 @@ def bottleneck_terms(now: Encoded, later: Encoded) -> dict[str, torch.Tensor]:
 def token_average(model: ACStateModel, per_row: torch.Tensor) -> torch.Tensor:
     """Mean of a per-row loss ``[B]``, or of a per-token one ``[B, n_tiles]`` weighted by
     the token-selection gate (each token's loss is its own tile's)."""
-    if per_row.dim() == 1:
+    if not model.per_token:
         return per_row.mean()
     return (per_row.mean(0) * model.encoder.token_weights()).sum()
 
@@ -138,7 +139,7 @@ def info_nce(model: ACStateModel, first: torch.Tensor, second: torch.Tensor) -> 
     project = _head(model, "projection")
     a = F.normalize(project(first), dim=-1)
     b = F.normalize(project(second), dim=-1)
-    if a.dim() == 2:
+    if not model.per_token:
         a, b = a.unsqueeze(1), b.unsqueeze(1)
     logits = torch.einsum("bnd,cnd->nbc", a, b) / CONTRASTIVE_TEMPERATURE  # [n, B, B]
     n_tokens, rows = logits.shape[:2]
@@ -148,7 +149,7 @@ def info_nce(model: ACStateModel, first: torch.Tensor, second: torch.Tensor) -> 
         + F.cross_entropy(logits.transpose(1, 2).reshape(-1, rows), targets, reduction="none")
     )
     per_row = per_row.reshape(n_tokens, rows).T  # [B, n]
-    return token_average(model, per_row if first.dim() == 3 else per_row[:, 0])
+    return token_average(model, per_row if model.per_token else per_row[:, 0])
 
 
 AUGMENT_SHIFT = 4
@@ -178,9 +179,11 @@ def augment(obs: torch.Tensor, low: float, high: float) -> torch.Tensor:
     return x.clamp(low, high)
 
 
-def _squared_error(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+def _squared_error(
+    model: ACStateModel, prediction: torch.Tensor, target: torch.Tensor
+) -> torch.Tensor:
     """``[B]`` (or ``[B, n_tiles]`` for per-token predictions) mean squared error."""
-    if prediction.dim() == 3:
+    if model.per_token:
         target = target.unsqueeze(1)
     return (prediction - target).pow(2).mean(-1)
 
@@ -210,7 +213,7 @@ def inverse_nll(model: ACStateModel, logits: torch.Tensor, actions: torch.Tensor
     is the selection gate's weighted average of the per-token losses, so every token's
     predictor stays an honest model of its own tile (the trainer moves the gate).
     """
-    if logits.dim() == 2:
+    if not model.per_token:
         return F.cross_entropy(logits, actions)
     return (per_token_nll(logits, actions) * model.encoder.token_weights()).sum()
 
