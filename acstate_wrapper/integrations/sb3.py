@@ -5,6 +5,7 @@ that imports Stable-Baselines3.
 
 from __future__ import annotations
 
+import json
 import os
 from typing import Any
 
@@ -15,7 +16,14 @@ from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
+from torch import nn
 
+from acstate_wrapper.checkpoint import (
+    CHECKPOINT_FORMAT,
+    CheckpointError,
+    _model_config,
+    read_config,
+)
 from acstate_wrapper.integrations.encoder_source import (
     PathLike,
     check_observation_space,
@@ -24,9 +32,9 @@ from acstate_wrapper.integrations.encoder_source import (
     load_frozen,
 )
 from acstate_wrapper.nn.code_memo import CodeMemo
-from acstate_wrapper.nn.model import ACStateModel
+from acstate_wrapper.nn.model import ACStateModel, ModelConfig
 
-__all__ = ["ACStateFeaturesExtractor", "VecACStateObservation"]
+__all__ = ["ACStateFeaturesExtractor", "VecACStateObservation", "encoder_config_json"]
 
 
 class VecACStateObservation(VecEnvWrapper):
@@ -82,6 +90,33 @@ class VecACStateObservation(VecEnvWrapper):
 FEATURES = ("quantized", "continuous")
 
 
+def encoder_config_json(checkpoint: PathLike) -> str:
+    """The JSON text that rebuilds the architecture of the encoder saved in ``checkpoint``.
+
+    Only plain text: it travels in the ``features_extractor_kwargs`` that SB3 stores in a
+    saved agent, so loading the agent needs no encoder folder and runs no pickled code
+    of ours; the weights travel in the policy's ``state_dict``.
+    """
+    meta = read_config(checkpoint)
+    return json.dumps({"format": meta["format"], "model": meta["model"]}, sort_keys=True)
+
+
+def _config_from_json(text: str) -> ModelConfig:
+    try:
+        meta = json.loads(text)
+        if meta.get("format") != CHECKPOINT_FORMAT:
+            raise CheckpointError(
+                f"encoder_config has checkpoint format {meta.get('format')!r}; this version "
+                f"of acstate reads format {CHECKPOINT_FORMAT}"
+            )
+        return _model_config(meta["model"])
+    except (json.JSONDecodeError, AttributeError, KeyError, TypeError) as error:
+        raise CheckpointError(
+            f"encoder_config is not the JSON that encoder_config_json writes ({error!r}); "
+            "build the kwargs with ACStateFeaturesExtractor.policy_kwargs(checkpoint)"
+        ) from None
+
+
 class ACStateFeaturesExtractor(BaseFeaturesExtractor):
     """A pretrained AC-State encoder inside an SB3 policy.
 
@@ -95,6 +130,14 @@ class ACStateFeaturesExtractor(BaseFeaturesExtractor):
     ``policy.set_training_mode(True)`` leaves it in eval mode. It is frozen unless
     ``fine_tune=True``, which lets the RL loss update its weights (the codebook stays).
 
+    Saved agents are self-contained: the encoder's weights are part of the policy's
+    ``state_dict`` (SB3's ``policy.pth``) and :meth:`policy_kwargs` puts its architecture
+    in the kwargs as JSON text (``encoder_config``), so ``PPO.load``/``DQN.load`` rebuild
+    the encoder from the saved agent alone, with any fine-tuned weights, after the
+    encoder folder has been moved or deleted. The folder is read only when a new policy
+    is built (and when it still holds the same architecture, though the saved weights
+    then replace what it holds).
+
     Images: SB3 transposes ``(H, W, C)`` images to channel-first (``VecTransposeImage``)
     and, unless ``normalize_images=False``, divides them by 255; the extractor accepts
     the transposed layout, and :meth:`policy_kwargs` sets ``normalize_images=False``
@@ -103,26 +146,43 @@ class ACStateFeaturesExtractor(BaseFeaturesExtractor):
     Args:
         observation_space: the policy's observation space (the encoder's, possibly
             transposed to channel-first).
-        checkpoint: a folder written by :func:`~acstate_wrapper.checkpoint.save_model`.
+        checkpoint: a folder written by :func:`~acstate_wrapper.checkpoint.save_model`,
+            where a new policy's encoder weights come from.
         fine_tune: train the encoder's weights with the policy.
         features: ``"quantized"`` or ``"continuous"``.
+        encoder_config: the encoder's architecture as :func:`encoder_config_json` text;
+            with it, the encoder is built without the folder and its weights come from
+            the saved policy state when SB3 loads an agent.
 
     Example:
-        >>> kwargs = ACStateFeaturesExtractor.policy_kwargs("runs/encoder")
-        >>> kwargs["features_extractor_kwargs"], kwargs["normalize_images"]
-        ({'checkpoint': 'runs/encoder', 'fine_tune': False, 'features': 'quantized'}, False)
+        >>> import json, tempfile
+        >>> from acstate_wrapper.checkpoint import save_model
+        >>> from acstate_wrapper.nn.model import ModelConfig
+        >>> folder = tempfile.mkdtemp()
+        >>> save_model(ACStateModel(ModelConfig(obs_shape=(4,), obs_dtype="float32",
+        ...     obs_low=0.0, obs_high=1.0, n_actions=3, max_k=5)), folder)
+        >>> kwargs = ACStateFeaturesExtractor.policy_kwargs(folder)["features_extractor_kwargs"]
+        >>> sorted(kwargs), json.loads(kwargs["encoder_config"])["model"]["n_actions"]
+        (['checkpoint', 'encoder_config', 'features', 'fine_tune'], 3)
     """
 
     def __init__(
         self,
         observation_space: spaces.Box,
-        checkpoint: PathLike,
+        checkpoint: PathLike | None = None,
         fine_tune: bool = False,
         features: str = "quantized",
+        encoder_config: str | None = None,
     ) -> None:
         if features not in FEATURES:
             raise ValueError(f"features must be one of {FEATURES}, got {features!r}")
-        model = load_frozen(checkpoint)
+        if checkpoint is None and encoder_config is None:
+            raise TypeError(
+                "ACStateFeaturesExtractor needs checkpoint= (an encoder folder) or "
+                "encoder_config=; build the kwargs with "
+                "ACStateFeaturesExtractor.policy_kwargs(checkpoint)"
+            )
+        model, self._missing_weights = _build_encoder(checkpoint, encoder_config)
         super().__init__(observation_space, features_dim=model.config.bottleneck.latent_dim)
         self.channels_first = _is_transposed(observation_space, model)
         if not self.channels_first:
@@ -132,23 +192,36 @@ class ACStateFeaturesExtractor(BaseFeaturesExtractor):
         self.encoder = model.requires_grad_(fine_tune)
         self.fine_tune = fine_tune
         self.output = features
+        self.register_load_state_dict_post_hook(_weights_loaded)
 
     @staticmethod
     def policy_kwargs(
         checkpoint: PathLike, fine_tune: bool = False, features: str = "quantized"
     ) -> dict[str, Any]:
-        """``policy_kwargs`` for an SB3 algorithm that uses this extractor."""
+        """``policy_kwargs`` for an SB3 algorithm that uses this extractor.
+
+        Besides the folder they carry the encoder's architecture as JSON text, so the
+        agent that SB3 saves loads without the folder.
+        """
         return {
             "features_extractor_class": ACStateFeaturesExtractor,
             "features_extractor_kwargs": {
                 "checkpoint": os.fspath(checkpoint),
                 "fine_tune": fine_tune,
                 "features": features,
+                "encoder_config": encoder_config_json(checkpoint),
             },
             "normalize_images": False,
         }
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        if self._missing_weights is not None:
+            raise RuntimeError(
+                "ACStateFeaturesExtractor: the encoder's weights were never loaded "
+                f"({self._missing_weights}). A new policy takes them from its checkpoint "
+                "folder; an agent loaded with PPO.load/DQN.load takes them from its saved "
+                "policy state."
+            )
         if self.channels_first:
             observations = observations.permute(0, 2, 3, 1)
         with torch.set_grad_enabled(self.fine_tune and torch.is_grad_enabled()):
@@ -169,6 +242,36 @@ class ACStateFeaturesExtractor(BaseFeaturesExtractor):
         """
         fn(self)
         return self
+
+
+def _build_encoder(
+    checkpoint: PathLike | None, encoder_config: str | None
+) -> tuple[ACStateModel, str | None]:
+    """The encoder, and why its weights are still missing (None once they are loaded).
+
+    Without ``encoder_config`` the folder is the only source (and must load). With it,
+    the folder's weights are used when it holds that architecture; otherwise the model
+    is built from the config and waits for a saved ``state_dict``.
+    """
+    if encoder_config is None:
+        return load_frozen(checkpoint), None
+    config = _config_from_json(encoder_config)
+    if checkpoint is None:
+        return ACStateModel(config).eval(), "no checkpoint folder was given"
+    try:
+        model = load_frozen(checkpoint)
+    except CheckpointError as error:
+        return ACStateModel(config).eval(), str(error)
+    if model.config != config:
+        reason = f"{checkpoint} now holds an encoder of another architecture than encoder_config"
+        return ACStateModel(config).eval(), reason
+    return model, None
+
+
+def _weights_loaded(module: nn.Module, incompatible: Any) -> None:
+    """After ``load_state_dict``: the extractor's encoder holds the saved weights."""
+    if not incompatible.missing_keys and bool(module.encoder.quantizer.initialised):
+        module._missing_weights = None
 
 
 def _is_transposed(space: gym.Space, model: ACStateModel) -> bool:
