@@ -104,3 +104,94 @@ def test_extractor_without_weights_refuses_to_encode(encoder, tmp_path):
         ACStateFeaturesExtractor(space, encoder, encoder_config="{not json")
     with pytest.raises(TypeError, match="policy_kwargs"):
         ACStateFeaturesExtractor(space)
+
+
+# ---------------------------------------------------------------- packaging
+def _pyproject() -> dict:
+    try:
+        import tomllib
+    except ImportError:  # Python 3.10
+        import tomli as tomllib
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())
+
+
+def _floors(requirements: list[str]) -> dict[str, str]:
+    """``{name: floor}`` of requirements written ``name>=floor`` (markers and extras dropped)."""
+    floors = {}
+    for requirement in requirements:
+        spec = requirement.split(";")[0].strip()
+        name, _, floor = spec.partition(">=")
+        assert floor and "," not in floor, f"{requirement!r}: give a floor as name>=version"
+        floors[name.split("[")[0].strip().lower()] = floor.strip()
+    return floors
+
+
+def _pins() -> tuple[dict[str, str], dict[str, str]]:
+    """The constraints file's ``name==version`` pins, and its build-system pins."""
+    pins, build = {}, {}
+    for line in (ROOT / "constraints-floors.txt").read_text().splitlines():
+        target, text = (build, line.split(":", 1)[1]) if "build-system:" in line else (pins, line)
+        text = text.split("(")[0].strip()
+        if text and not text.startswith("#"):
+            name, _, version = text.partition("==")
+            target[name.strip().lower()] = version.strip()
+    return pins, build
+
+
+def _release(version: str, parts: int) -> tuple[int, ...]:
+    return tuple(int(p) for p in version.split(".")[:parts])
+
+
+def test_constraints_file_pins_exactly_the_dependency_floors():
+    project = _pyproject()
+    floors = _floors(project["project"]["dependencies"])
+    pins, build = _pins()
+    assert set(pins) == set(floors), "constraints-floors.txt and pyproject.toml name other packages"
+    for name, floor in floors.items():
+        parts = len(floor.split("."))
+        assert _release(pins[name], parts) == _release(floor, parts), (
+            f"{name}: pyproject.toml's floor is {floor}, constraints-floors.txt pins {pins[name]}"
+        )
+    assert _floors(project["build-system"]["requires"]) == build
+    # the floors meet each other's requirements (see the file's notes)
+    sb3, gymnasium = _release(floors["stable-baselines3"], 2), _release(floors["gymnasium"], 1)
+    assert gymnasium < (1,) or sb3 >= (2, 4), "SB3 supports Gymnasium 1.x from 2.4"
+    assert _release(pins["numpy"], 1) < (2,), "SB3 2.4 (the floor) needs numpy < 2"
+    assert _release(build["setuptools"], 3) >= (77, 0, 3), "PEP 639 licences need setuptools 77"
+
+
+def test_installed_versions_meet_the_floors():
+    from importlib.metadata import version
+
+    for name, floor in _floors(_pyproject()["project"]["dependencies"]).items():
+        parts = len(floor.split("."))
+        installed = version(name).split("+")[0]
+        assert _release(installed, parts) >= _release(floor, parts), f"{name} {installed} < {floor}"
+
+
+def test_package_metadata_licence_and_type_hints():
+    project = _pyproject()["project"]
+    assert project["license"] == "MIT" and project["license-files"] == ["LICENSE"]
+    assert "MIT License" in (ROOT / "LICENSE").read_text()
+    assert not any("License ::" in c for c in project.get("classifiers", []))  # PEP 639
+    for package in ("exo_envs", "acstate_wrapper"):
+        assert (ROOT / package / "py.typed").is_file()
+    assert _pyproject()["tool"]["setuptools"]["package-data"]["*"] == ["py.typed"]
+    assert "minari" in " ".join(_pyproject()["project"]["optional-dependencies"]["test"])
+
+
+def test_importing_and_plotting_keep_the_matplotlib_backend():
+    import subprocess
+    import sys
+
+    code = (
+        "import matplotlib; matplotlib.use('svg'); import sys, tempfile, numpy as np\n"
+        "import acstate_wrapper.jobs.discover, acstate_wrapper.jobs.plots as plots\n"
+        "plots.plot_cooccurrence(np.eye(3), tempfile.mkdtemp() + '/c.png')\n"
+        "print(matplotlib.get_backend(), 'matplotlib.pyplot' in sys.modules)"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["svg", "False"]

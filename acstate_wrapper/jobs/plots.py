@@ -1,25 +1,37 @@
 """Figures for discovered codes: co-occurrence heat maps, code-to-cell maps, image grids.
 
 Plotting is kept apart from computing: these functions take the arrays that
-:mod:`acstate_wrapper.metrics` produces and write PNG files with matplotlib (Agg backend,
-so they work without a display).
+:mod:`acstate_wrapper.metrics` produces and write PNG files with matplotlib. Each figure
+is a :class:`~matplotlib.figure.Figure` drawn on its own Agg canvas, never through
+``pyplot``: they work without a display, and importing or calling them leaves the
+process's matplotlib backend (a notebook's, say) as it was.
+
+Example:
+    >>> import tempfile
+    >>> path = plot_cooccurrence(np.eye(3), tempfile.mkdtemp() + "/counts.png")
+    >>> path.stat().st_size > 0
+    True
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 
-def _save(figure, path: str | Path) -> Path:
+def _figure(**kwargs) -> Figure:
+    """A figure on its own Agg canvas (no pyplot state, no backend switch)."""
+    figure = Figure(**kwargs)
+    FigureCanvasAgg(figure)
+    return figure
+
+
+def _save(figure: Figure, path: str | Path) -> Path:
     figure.tight_layout()
     figure.savefig(path, dpi=110)
-    plt.close(figure)
     return Path(path)
 
 
@@ -37,7 +49,8 @@ def _draw_cooccurrence(figure, axes, counts: np.ndarray, title: str) -> None:
 def plot_cooccurrence(counts: np.ndarray, path: str | Path, title: str = "") -> Path:
     """Heat map of ``counts[ground, code]``; codes ordered by their most frequent state."""
     n_used = int((counts.sum(axis=0) > 0).sum())
-    figure, axes = plt.subplots(figsize=(max(4.0, 0.12 * n_used + 2), 4.5))
+    figure = _figure(figsize=(max(4.0, 0.12 * n_used + 2), 4.5))
+    axes = figure.subplots()
     _draw_cooccurrence(figure, axes, counts, title or "co-occurrence (log1p counts)")
     return _save(figure, path)
 
@@ -48,7 +61,8 @@ def plot_cooccurrences(
     """Co-occurrence heat maps of several methods side by side, three panels a row."""
     n_cols = min(3, len(panels))
     n_rows = -(-len(panels) // n_cols)
-    figure, axes = plt.subplots(n_rows, n_cols, figsize=(4.4 * n_cols, 3.8 * n_rows), squeeze=False)
+    figure = _figure(figsize=(4.4 * n_cols, 3.8 * n_rows))
+    axes = figure.subplots(n_rows, n_cols, squeeze=False)
     for axis, (name, counts) in zip(axes.flat, panels.items(), strict=False):
         _draw_cooccurrence(figure, axis, counts, name)
     for axis in list(axes.flat)[len(panels) :]:
@@ -64,9 +78,8 @@ def plot_image_grid(
     title: str = "",
 ) -> Path:
     """A grid of ``uint8`` RGB images: one row per name, one column per title."""
-    figure, axes = plt.subplots(
-        len(rows), len(columns), figsize=(1.6 * len(columns), 1.7 * len(rows)), squeeze=False
-    )
+    figure = _figure(figsize=(1.6 * len(columns), 1.7 * len(rows)))
+    axes = figure.subplots(len(rows), len(columns), squeeze=False)
     for axis_row, (name, images) in zip(axes, rows.items(), strict=True):
         for axis, image in zip(axis_row, images, strict=True):
             axis.imshow(image)
@@ -97,7 +110,8 @@ def plot_code_map(
     grid = np.full(grid_shape, np.nan)
     for (row, col), code in zip(cells, mapping_codes, strict=True):
         grid[row, col] = code if code >= 0 else np.nan
-    figure, axes = plt.subplots(figsize=(0.45 * grid_shape[1] + 1.5, 0.45 * grid_shape[0] + 1))
+    figure = _figure(figsize=(0.45 * grid_shape[1] + 1.5, 0.45 * grid_shape[0] + 1))
+    axes = figure.subplots()
     axes.imshow(grid, cmap="tab20", interpolation="nearest")
     for (row, col), code in zip(cells, mapping_codes, strict=True):
         if code >= 0:
@@ -112,7 +126,8 @@ def plot_visitation(
     maps: dict[str, np.ndarray], path: str | Path, title: str = "state visitation"
 ) -> Path:
     """Side-by-side heat maps of visit counts over a maze (NaN for walls)."""
-    figure, axes = plt.subplots(1, len(maps), figsize=(3.2 * len(maps), 3.4), squeeze=False)
+    figure = _figure(figsize=(3.2 * len(maps), 3.4))
+    axes = figure.subplots(1, len(maps), squeeze=False)
     for axis, (name, grid) in zip(axes[0], maps.items(), strict=True):
         image = axis.imshow(np.log1p(grid), cmap="magma")
         axis.set_title(name)
@@ -127,7 +142,8 @@ def plot_exploration(
     curves: dict[str, list[tuple[int, int]]], num_states: int, path: str | Path, title: str = ""
 ) -> Path:
     """Ground-truth states explored against environment steps, one line per policy."""
-    figure, axes = plt.subplots(figsize=(5.5, 3.6))
+    figure = _figure(figsize=(5.5, 3.6))
+    axes = figure.subplots()
     for name, curve in curves.items():
         if curve:
             steps, states = zip(*curve, strict=True)
@@ -137,7 +153,4 @@ def plot_exploration(
     axes.set_ylabel("ground-truth states explored")
     axes.set_title(title or "exploration")
     axes.legend()
-    figure.tight_layout()
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
-    return Path(path)
+    return _save(figure, path)
