@@ -9,11 +9,19 @@ dynamics so that learned representations can be scored against exact ground trut
 * ``info["endo_state"]`` and ``info["exo_state"]`` after every ``reset`` and ``step``.
 
 The learner never reads them; metrics do.
+
+Rendering follows Gymnasium: ``render_mode="rgb_array"`` returns frames from
+``render()``; ``render_mode="human"`` draws every frame in a pygame window from inside
+``reset()`` and ``step()`` (the base class arranges it, so no env repeats it), and each
+env's ``get_keys_to_action()`` lets :func:`gymnasium.utils.play.play` (or
+``python -m exo_envs.play ENV_ID``) drive it from the keyboard.
 """
 
 from __future__ import annotations
 
+import functools
 from abc import abstractmethod
+from collections.abc import Callable
 from typing import Any, ClassVar, Generic, TypeVar
 
 import gymnasium as gym
@@ -25,6 +33,21 @@ from exo_envs.viewer import HumanViewer
 ObsType = TypeVar("ObsType")
 
 RENDER_MODES = ("rgb_array", "human")
+HUMAN_DRAWN = ("reset", "step")
+"""The methods after which ``render_mode="human"`` draws the frame, as Gymnasium does."""
+
+
+def _shown_to_humans(env: ExoBMDPEnv, method: Callable[..., Any]) -> Callable[..., Any]:
+    """``method`` (the class's ``reset`` or ``step``) bound to ``env``, drawing the frame
+    after it returns."""
+
+    @functools.wraps(method)
+    def shown(*args: Any, **kwargs: Any) -> Any:
+        result = method(env, *args, **kwargs)
+        env._show_frame()
+        return result
+
+    return shown
 
 
 class ExoBMDPEnv(gym.Env[ObsType, np.int64], Generic[ObsType]):
@@ -40,6 +63,18 @@ class ExoBMDPEnv(gym.Env[ObsType, np.int64], Generic[ObsType]):
             )
         self.render_mode = render_mode
         self._viewer: HumanViewer | None = None
+        self._show_in_reset_and_step()
+
+    def _show_in_reset_and_step(self) -> None:
+        """In ``human`` mode, make this env's ``reset`` and ``step`` draw each frame.
+
+        Instance attributes shadow the class's methods, so envs in other modes run the
+        class's code unchanged (no per-step cost), a subclass's ``step`` that calls
+        ``super().step()`` still draws once, and no subclass repeats the call.
+        """
+        if self.render_mode == "human":
+            for name in HUMAN_DRAWN:
+                setattr(self, name, _shown_to_humans(self, getattr(type(self), name)))
 
     # ------------------------------------------------------------ ground truth
     @property
@@ -100,20 +135,25 @@ class ExoBMDPEnv(gym.Env[ObsType, np.int64], Generic[ObsType]):
         """The current RGB frame as ``uint8[H, W, 3]``."""
 
     def render(self) -> np.ndarray | None:
-        """``rgb_array``: return the frame; ``human``: show it in a pygame window."""
+        """``rgb_array``: return the frame; ``human``: show it (``reset`` and ``step``
+        already do) and return None."""
         if self.render_mode is None:
             gym.logger.warn(
                 "render() called without a render_mode; pass render_mode='rgb_array' or "
                 "'human' to gym.make"
             )
             return None
-        frame = self._render_frame()
         if self.render_mode == "rgb_array":
-            return frame
+            return self._render_frame()
+        self._show_frame()
+        return None
+
+    def _show_frame(self) -> None:
+        """Draw the current frame in the pygame window (opened on first use)."""
+        frame = self._render_frame()
         if self._viewer is None:
             self._viewer = HumanViewer(type(self).__name__, frame.shape)
         self._viewer.show(frame, fps=self.metadata["render_fps"])
-        return None
 
     def close(self) -> None:
         if self._viewer is not None:
@@ -123,4 +163,10 @@ class ExoBMDPEnv(gym.Env[ObsType, np.int64], Generic[ObsType]):
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_viewer"] = None  # a pygame window does not survive pickling
+        for name in HUMAN_DRAWN:  # nor do bound closures: they are made again
+            state.pop(name, None)
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._show_in_reset_and_step()

@@ -195,3 +195,130 @@ def test_importing_and_plotting_keep_the_matplotlib_backend():
     )
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.split() == ["svg", "False"]
+
+
+# ---------------------------------------------------------------- human play
+ENV_IDS = sorted(env_id for env_id in gym.registry if env_id.startswith("ExoEnvs/"))
+SMALL = {"NineMaze": MAZE_KWARGS, "DistractorArm": {"image_size": 64}}
+
+
+def _small(env_id: str) -> dict:
+    family = env_id.split("/")[1].split("-")[0].removesuffix("Goal")
+    return SMALL.get(family, {"view_size": 24} if "House" in env_id else {})
+
+
+@pytest.fixture
+def headless(monkeypatch):
+    """pygame without a screen; any window opened is closed afterwards."""
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    monkeypatch.setenv("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    import pygame
+
+    yield pygame
+    pygame.quit()
+
+
+def _window(pygame) -> np.ndarray:
+    return pygame.surfarray.array3d(pygame.display.get_surface()).transpose(1, 0, 2)
+
+
+@pytest.mark.parametrize("env_id", ["ExoEnvs/NineMaze-v0", "ExoEnvs/DistractorArm-v0"])
+def test_human_mode_draws_each_reset_and_step(env_id, headless):
+    env = gym.make(env_id, render_mode="human", **_small(env_id))
+    env.unwrapped.metadata = {**env.unwrapped.metadata, "render_fps": 1000}
+    twin = gym.make(env_id, render_mode="rgb_array", **_small(env_id))
+    env.reset(seed=1)
+    twin.reset(seed=1)
+    for action in [None, 3, 1, 2]:
+        if action is not None:
+            env.step(action)
+            twin.step(action)
+        frame = twin.render()
+        scale = env.unwrapped._viewer.scale
+        expected = np.repeat(np.repeat(frame, scale, axis=0), scale, axis=1)
+        assert np.array_equal(_window(headless), expected), f"window after action {action}"
+    assert env.render() is None
+    env.close()
+    assert env.unwrapped._viewer is None
+
+
+def test_human_mode_draws_once_per_step_through_super(headless, monkeypatch):
+    from exo_envs.maze.env import NineMazeEnv
+    from exo_envs.viewer import HumanViewer
+
+    class Counting(NineMazeEnv):
+        def step(self, action):
+            return super().step(action)
+
+    shown = []
+    monkeypatch.setattr(HumanViewer, "show", lambda self, frame, fps: shown.append(frame))
+    env = Counting(render_mode="human", **MAZE_KWARGS)
+    env.reset(seed=0)
+    env.step(0)
+    env.step(1)
+    assert len(shown) == 3
+    quiet = Counting(render_mode="rgb_array", **MAZE_KWARGS)
+    quiet.reset(seed=0)
+    quiet.step(0)
+    assert len(shown) == 3 and quiet._viewer is None
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_every_env_binds_a_key_to_every_action(env_id, headless):
+    env = gym.make(env_id, **_small(env_id))
+    keys = env.get_wrapper_attr("get_keys_to_action")()
+    assert set(keys.values()) == set(range(int(env.action_space.n)))
+    assert all(isinstance(k, tuple) and all(isinstance(c, int) for c in k) for k in keys)
+
+
+def test_keys_1_to_9_are_the_first_nine_reset_actions(headless):
+    env = gym.make("ExoEnvs/ResetMaze-v0", obs_type="grid", num_reset_actions=12)
+    keys = env.get_wrapper_attr("get_keys_to_action")()
+    assert set(keys.values()) == set(range(4 + 9))
+    assert keys[(headless.K_1,)] == 4 and keys[(headless.K_9,)] == 12
+
+
+def test_play_drives_the_env_with_gymnasium_play(headless, monkeypatch, capsys):
+    from exo_envs.play import main, play
+
+    pygame = headless
+    script = [
+        [pygame.event.Event(pygame.KEYDOWN, key=pygame.K_RIGHT)],
+        [],
+        [pygame.event.Event(pygame.KEYUP, key=pygame.K_RIGHT)],
+        [pygame.event.Event(pygame.KEYDOWN, key=pygame.K_DOWN)],
+        [pygame.event.Event(pygame.QUIT)],
+    ]
+    monkeypatch.setattr(pygame.event, "get", lambda: script.pop(0) if script else [])
+    steps = []
+    play(
+        "ExoEnvs/NineMaze-v0",
+        seed=0,
+        fps=1000,
+        env_kwargs={"tile_size": 8, "start": [0, 0]},
+        callback=lambda obs, nxt, action, reward, term, trunc, info: steps.append(
+            (action, info["endo_state"])
+        ),
+    )
+    assert [a for a, _ in steps] == [3, 3, 1]  # right (held two frames), then down
+    assert len({s for _, s in steps}) >= 2  # the agent moved
+    out = capsys.readouterr().out
+    assert "right = right, d" in out and "up = up, w" in out
+    with pytest.raises(SystemExit, match="not valid JSON"):
+        main(["ExoEnvs/NineMaze-v0", "--env-kwargs", "{oops"])
+    with pytest.raises(ValueError, match=r"zoom must be >= 0\.1"):
+        play("ExoEnvs/NineMaze-v0", zoom=0.0)
+
+
+def test_human_env_pickles_and_keeps_drawing(headless, monkeypatch):
+    import pickle
+
+    from exo_envs.viewer import HumanViewer
+
+    shown = []
+    monkeypatch.setattr(HumanViewer, "show", lambda self, frame, fps: shown.append(frame))
+    env = gym.make(MAZE, render_mode="human", **MAZE_KWARGS).unwrapped
+    env.reset(seed=0)
+    copy = pickle.loads(pickle.dumps(env))
+    copy.step(0)
+    assert len(shown) == 2 and copy._viewer is not None

@@ -18,6 +18,7 @@ from gymnasium import spaces
 from exo_envs.arm.distractors import DISTRACTORS, DistractorSpec, make_distractors
 from exo_envs.arm.render import CAMERAS, MIN_IMAGE_SIZE, ArmRenderer
 from exo_envs.core import ExoBMDPEnv
+from exo_envs.viewer import key_bindings
 
 GRID_SIDE = 3
 NUM_CELLS = GRID_SIDE * GRID_SIDE
@@ -211,6 +212,12 @@ class DistractorArmEnv(ExoBMDPEnv[np.ndarray]):
 
     def action_names(self) -> list[str]:
         return list(ACTION_NAMES)
+
+    def get_keys_to_action(self) -> dict[tuple[int, ...], int]:
+        """Keys for :func:`gymnasium.utils.play.play`, as the front camera shows the arm:
+        down arrow forward (towards the camera), up reverse, left and right, space stays."""
+        keys = {"K_DOWN": FORWARD, "K_UP": REVERSE, "K_LEFT": LEFT, "K_RIGHT": RIGHT}
+        return key_bindings(keys | {"K_SPACE": STAY})
 
     # ------------------------------------------------------------ Gymnasium API
     def reset(

@@ -29,6 +29,7 @@ from exo_envs.house.layout import (
     generate_house,
 )
 from exo_envs.house.raycaster import GridScene, render_panoramas
+from exo_envs.viewer import GRID_MOVE_KEYS, key_bindings
 
 NUM_VIEWS = 12
 ELEVATIONS_DEG = (-30.0, 0.0, 30.0)
@@ -228,6 +229,11 @@ class HouseNavEnv(ExoBMDPEnv[np.ndarray]):
 
     def action_names(self) -> list[str]:
         return list(MOVE_NAMES)
+
+    def get_keys_to_action(self) -> dict[tuple[int, ...], int]:
+        """Keys for :func:`gymnasium.utils.play.play`: arrows (or WASD) move north, south,
+        west and east on the house map."""
+        return key_bindings(GRID_MOVE_KEYS)
 
     def panorama(self, viewpoint: int, elevation: int) -> np.ndarray:
         """The 12 views at ``viewpoint`` and ``elevation`` as ``uint8[12, H, W, 3]`` (a copy)."""

@@ -20,6 +20,7 @@ from exo_envs.core import ExoBMDPEnv
 from exo_envs.grid import MOVE_NAMES, NUM_MOVES
 from exo_envs.maze.layout import LAYOUTS, MazeLayout
 from exo_envs.maze.render import MazeRenderer
+from exo_envs.viewer import GRID_MOVE_KEYS, key_bindings
 
 OBS_TYPES = ("pixels", "grid")
 EXO_BLOCK = 1024
@@ -204,6 +205,12 @@ class MultiMazeEnv(ExoBMDPEnv[np.ndarray]):
     def action_names(self) -> list[str]:
         resets = [f"reset_{i}" for i in range(self.config.num_reset_actions)]
         return list(MOVE_NAMES) + resets
+
+    def get_keys_to_action(self) -> dict[tuple[int, ...], int]:
+        """Keys for :func:`gymnasium.utils.play.play`: arrows (or WASD) move, 1-9 are the
+        first nine reset actions."""
+        resets = {f"K_{i + 1}": NUM_MOVES + i for i in range(min(self.config.num_reset_actions, 9))}
+        return key_bindings(GRID_MOVE_KEYS | resets)
 
     def cell_of(self, state: int) -> tuple[int, int]:
         """The (row, col) of endogenous state ``state`` in the controlled maze."""
