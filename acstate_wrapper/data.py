@@ -213,6 +213,25 @@ class Trajectory:
             )
         return cls(n_actions=meta["n_actions"], **arrays)
 
+    # ------------------------------------------------------------ Minari
+    @classmethod
+    def from_minari(cls, dataset: Any, **kwargs: Any) -> Trajectory:
+        """Every episode of a Minari dataset (a ``MinariDataset``, a local id or a
+        folder) as one trajectory; see
+        :func:`acstate_wrapper.minari_io.trajectory_from_minari`. Needs
+        ``pip install "acstate[minari]"``."""
+        from acstate_wrapper.minari_io import trajectory_from_minari
+
+        return trajectory_from_minari(dataset, **kwargs)
+
+    def to_minari(self, dataset_id: str, env: Any = None, **kwargs: Any) -> Any:
+        """Write this trajectory as a new local Minari dataset, images losslessly; see
+        :func:`acstate_wrapper.minari_io.trajectory_to_minari`. Needs
+        ``pip install "acstate[minari]"``."""
+        from acstate_wrapper.minari_io import trajectory_to_minari
+
+        return trajectory_to_minari(self, dataset_id, env, **kwargs)
+
 
 def segment_horizon(episode_starts: np.ndarray) -> np.ndarray:
     """``int64[T]``: steps from each ``t`` to the end of its segment.

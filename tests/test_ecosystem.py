@@ -322,3 +322,95 @@ def test_human_env_pickles_and_keeps_drawing(headless, monkeypatch):
     copy = pickle.loads(pickle.dumps(env))
     copy.step(0)
     assert len(shown) == 2 and copy._viewer is not None
+
+
+# ---------------------------------------------------------------- Minari datasets
+@pytest.fixture
+def minari(monkeypatch, tmp_path):
+    """Minari with its dataset root in a temporary folder."""
+    module = pytest.importorskip("minari")
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    return module
+
+
+def _pixel_trajectory(steps: int, seed: int = 0):
+    from acstate_wrapper.data import collect_random
+
+    env = gym.make(MAZE, tile_size=32, num_exo=2, max_episode_steps=25)
+    return env, collect_random(env, steps, seed=seed, progress=False)
+
+
+def test_minari_round_trip_is_lossless_for_images(minari, tmp_path):
+    from acstate_wrapper.data import Trajectory, eligible_steps
+
+    env, trajectory = _pixel_trajectory(125)  # 5 episodes of 25 steps, then a reset
+    dataset = trajectory.to_minari("exo/ninemaze/random-v0", env=env)
+    assert dataset.storage.jpeg_encoding is False
+    assert dataset.total_episodes == 5 and dataset.total_steps == 125 - 5  # ends not kept
+    from minari.dataset.minari_storage import is_image_space
+
+    assert is_image_space(dataset.observation_space)  # Minari would JPEG-encode by default
+    assert dataset.recover_environment().spec.id == MAZE
+    for source in ("exo/ninemaze/random-v0", tmp_path / "minari/exo/ninemaze/random-v0", dataset):
+        back = Trajectory.from_minari(source)
+        n = len(back.observations)
+        assert n == len(trajectory.observations) - 1  # a lone last reset observation has no action
+        assert back.observations.dtype == np.uint8
+        assert np.array_equal(back.observations, trajectory.observations[:n])
+        assert np.array_equal(back.endo_states, trajectory.endo_states[:n])
+        assert np.array_equal(back.exo_states, trajectory.exo_states[:n])
+        assert np.array_equal(back.horizon, trajectory.horizon[: n - 1])
+        kept = eligible_steps(back)
+        assert np.array_equal(kept, eligible_steps(trajectory.slice(0, n - 1)))
+        assert np.array_equal(back.actions[kept], trajectory.actions[kept])
+
+
+def test_minari_jpeg_datasets_warn_and_non_discrete_ones_are_refused(minari):
+    from minari.data_collector import EpisodeBuffer
+
+    from acstate_wrapper.data import Trajectory
+
+    env, trajectory = _pixel_trajectory(24)
+    episode = {
+        "observations": trajectory.observations[:25],
+        "actions": trajectory.actions[:24],
+        "rewards": np.zeros(24),
+        "terminations": np.zeros(24, bool),
+        "truncations": np.eye(1, 24, 23, dtype=bool)[0],
+    }
+    with pytest.warns(UserWarning):  # Minari's own metadata recommendations
+        minari.create_dataset_from_buffers("exo/jpeg-v0", [EpisodeBuffer(**episode)], env=env)
+    with pytest.warns(UserWarning, match="JPEG-encoded"):
+        lossy = Trajectory.from_minari("exo/jpeg-v0")
+    changed = np.mean(lossy.observations != trajectory.observations[:25])
+    assert changed > 0.5  # why trajectory_to_minari turns JPEG off
+    assert lossy.endo_states is None and lossy.random_mask.all()
+
+    boxed = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    continuous = {**episode, "actions": np.zeros((24, 2), np.float32)}
+    with pytest.warns(UserWarning):
+        minari.create_dataset_from_buffers(
+            "exo/box-v0", [EpisodeBuffer(**continuous)], env=env, action_space=boxed
+        )
+    with pytest.raises(TypeError, match="Discrete action space"):
+        Trajectory.from_minari("exo/box-v0")
+    with pytest.raises(FileNotFoundError, match="minari download"):
+        Trajectory.from_minari("exo/none-v0")
+
+
+def test_discovery_from_a_minari_dataset_matches_the_trajectory(minari):
+    from acstate_wrapper.data import Trajectory, collect_random
+    from acstate_wrapper.jobs.discover import score
+    from acstate_wrapper.training.trainer import train
+
+    env = gym.make(MAZE, **MAZE_KWARGS, max_episode_steps=60)
+    trajectory = collect_random(env, 400, seed=0, progress=False)
+    held_out = collect_random(gym.make(MAZE, **MAZE_KWARGS), 400, seed=7, progress=False)
+    from_dataset = Trajectory.from_minari(trajectory.to_minari("exo/ninemaze/grid-v0", env=env))
+    results = []
+    for data in (trajectory, from_dataset):
+        model = train(data, TINY, env.observation_space, progress=False).model
+        held, _, _, codes = score(model, data, held_out, env)
+        results.append((held.as_dict(), codes))
+    assert results[0][0] == results[1][0]
+    assert np.array_equal(results[0][1], results[1][1])
