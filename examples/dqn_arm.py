@@ -4,8 +4,12 @@
 exogenous video distractors (64x64 images); reach position 0 within 50 steps. An
 encoder is pretrained on wrap (random policy), then DQN learns on one-hot codes through
 :class:`~acstate_wrapper.integrations.gym_wrappers.VecACStateObservation` (one forward pass per vec
-step, terminal observations encoded too). Success rate of deterministic episodes
-against environment steps (pretraining included) is printed, saved and plotted.
+step, terminal observations encoded too). After every chunk of DQN steps SB3's
+``evaluate_policy`` runs deterministic episodes (``info["is_success"]``: goal reached);
+success against environment steps (pretraining included) is printed, saved and
+plotted. DQN learns chunk by chunk (``reset_num_timesteps=False``), so each chunk
+restarts its exploration schedule: the setting the results were measured with.
+``--tensorboard DIR`` logs SB3's training curves.
 
 Run:
     python examples/dqn_arm.py           # full scale (minutes), writes examples/results/
@@ -19,7 +23,13 @@ from dataclasses import replace
 from pathlib import Path
 
 import gymnasium as gym
-from goal_success import plot_success, success_rate, write_results  # beside this script
+from goal_success import (  # beside this script
+    add_sb3_flags,
+    check_sb3_flags,
+    plot_success,
+    success_rate,
+    write_results,
+)
 from stable_baselines3 import DQN
 from stable_baselines3.common.env_util import make_vec_env
 
@@ -42,7 +52,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("examples/results"))
     parser.add_argument("--quick", action="store_true", help="tiny budgets, for tests")
+    add_sb3_flags(parser)
     args = parser.parse_args()
+    check_sb3_flags(parser, args.tensorboard)
     if args.quick:
         args.pretrain_steps, args.train_steps, args.chunk, args.chunks = 300, 60, 100, 2
         args.episodes = 1
@@ -78,19 +90,16 @@ def main() -> None:
         train_freq=1,
         seed=args.seed,
         verbose=0,
+        tensorboard_log=args.tensorboard,
+    )
+    eval_env = VecACStateObservation(
+        make_vec_env(ENV_ID, n_envs=1, seed=1000 + args.seed), wrapped.checkpoint, one_hot=True
     )
     steps, success = [], []
     for chunk in range(1, args.chunks + 1):
-        model.learn(args.chunk, reset_num_timesteps=False)
+        model.learn(args.chunk, reset_num_timesteps=False, progress_bar=True, tb_log_name="dqn_arm")
         steps.append(args.pretrain_steps + chunk * args.chunk)
-        success.append(
-            success_rate(
-                lambda obs: model.predict(obs, deterministic=True),
-                wrapped,
-                args.episodes,
-                seed=1000 + args.seed,
-            )
-        )
+        success.append(success_rate(model, eval_env, args.episodes))
         print(f"steps {steps[-1]:7d}  success {success[-1]:.2f}")
 
     name = "dqn_arm_quick" if args.quick else "dqn_arm"

@@ -6,7 +6,9 @@ blocks that drift at random, independently of the agent (exogenous, temporally
 correlated noise). Nothing here is specific to ``exo_envs``: ``ACStateObservation``
 pretrains an encoder on wrap from random steps, then PPO learns on the codes. Prints
 the held-out ground-state accuracy of the codes (agent position and direction, read
-from the MiniGrid env, never shown to the learner) and the goal success rate.
+from the MiniGrid env, never shown to the learner) and the goal success rate (SB3's
+``evaluate_policy``; an Empty grid terminates only at the goal, so the wrapper reports
+``info["is_success"] = terminated``). ``--tensorboard DIR`` logs SB3's training curves.
 
 Run:
     python examples/minigrid_distractor.py           # full scale (minutes)
@@ -22,6 +24,7 @@ from pathlib import Path
 import gymnasium as gym
 import minigrid  # noqa: F401  (registers the MiniGrid envs)
 import numpy as np
+from goal_success import add_sb3_flags, check_sb3_flags, success_rate  # beside this script
 from minigrid.wrappers import ImgObsWrapper, RGBImgObsWrapper
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
@@ -38,7 +41,8 @@ class DriftingBlocks(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
 
     The blocks move one cell in a random direction every step, whatever the agent does;
     their positions are reported as ``info["exo_state"]`` and the agent's cell and
-    direction as ``info["endo_state"]`` (for evaluation only).
+    direction as ``info["endo_state"]`` (for evaluation only), and reaching the goal
+    (the only way an Empty grid terminates) as ``info["is_success"]``.
     """
 
     def __init__(self, env: gym.Env, n_blocks: int = 3, cell: int = 8) -> None:
@@ -60,7 +64,8 @@ class DriftingBlocks(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         steps = np.array([[0, 1], [1, 0], [0, -1], [-1, 0]])
         moves = steps[self.np_random.integers(4, size=self.n_blocks)]
         self.blocks = np.clip(self.blocks + moves, 0, self.cells - 1)
-        return self.observation(obs), float(reward), terminated, truncated, self._ground(info)
+        info = {**self._ground(info), "is_success": bool(terminated)}
+        return self.observation(obs), float(reward), terminated, truncated, info
 
     def _ground(self, info: dict) -> dict:
         base = self.env.unwrapped
@@ -97,7 +102,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("examples/results"))
     parser.add_argument("--quick", action="store_true", help="tiny budgets, for tests")
+    add_sb3_flags(parser)
     args = parser.parse_args()
+    check_sb3_flags(parser, args.tensorboard)
     if args.quick:
         args.pretrain_steps, args.train_steps, args.rl_steps, args.episodes = 300, 60, 256, 2
     args.out.mkdir(parents=True, exist_ok=True)
@@ -128,19 +135,21 @@ def main() -> None:
 
     checkpoint = wrapped.checkpoint
     venv = make_vec_env(lambda: ACStateObservation(make_env(), checkpoint), 4, seed=args.seed)
-    model = PPO("MlpPolicy", venv, n_steps=128, batch_size=128, ent_coef=0.01, seed=args.seed)
-    model.learn(args.rl_steps)
-    wins = 0
-    for episode in range(args.episodes):
-        obs, _ = wrapped.reset(seed=2000 + episode)
-        terminated = truncated = False
-        while not (terminated or truncated):
-            action, _ = model.predict(obs, deterministic=True)
-            obs, _, terminated, truncated, _ = wrapped.step(int(action))
-        wins += int(terminated)
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        n_steps=128,
+        batch_size=128,
+        ent_coef=0.01,
+        seed=args.seed,
+        tensorboard_log=args.tensorboard,
+    )
+    model.learn(args.rl_steps, progress_bar=True, tb_log_name="ppo_minigrid")
+    eval_env = make_vec_env(lambda: ACStateObservation(make_env(), checkpoint), 1, seed=2000)
+    success = success_rate(model, eval_env, args.episodes)
     result = {
         "accuracy": accuracy,
-        "success": wins / args.episodes,
+        "success": success,
         "steps": args.pretrain_steps + args.rl_steps,
     }
     print(f"PPO on codes: goal success {result['success']:.2f} after {result['steps']} env steps")

@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 
 import gymnasium as gym
-from goal_success import plot_success, success_rate, write_results  # beside this script
+from goal_success import plot_success, write_results  # beside this script
 
 import exo_envs  # noqa: F401  (registers the envs)
 from acstate_wrapper.checkpoint import save_model
@@ -39,6 +39,22 @@ from acstate_wrapper.planning.agent import TabularPlannerAgent
 from acstate_wrapper.training.trainer import TrainConfig
 
 KWARGS = {"obs_type": "grid"}
+
+
+def success_rate(agent: TabularPlannerAgent, env: gym.Env, episodes: int, seed: int) -> float:
+    """Share of ``episodes`` deterministic episodes (seeded ``seed``, ``seed + 1``, ...)
+    that reach the goal. (SB3's ``evaluate_policy`` needs SB3's ``predict`` signature,
+    with recurrent state and episode starts, which the tabular agent does not take.)"""
+    wins = 0
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        terminated = truncated = False
+        info: dict = {}
+        while not (terminated or truncated):
+            action, _ = agent.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, info = env.step(int(action))
+        wins += int(info.get("is_success", False))
+    return wins / episodes
 
 
 def run(policy: str, args: argparse.Namespace) -> dict:
@@ -73,8 +89,7 @@ def run(policy: str, args: argparse.Namespace) -> dict:
         except ValueError:  # the goal's code was not reached yet: nothing to plan towards
             success.append(0.0)
         else:
-            predict = lambda obs: agent.predict(obs, deterministic=True)  # noqa: E731
-            success.append(success_rate(predict, goal_env, args.episodes, 1000 + args.seed))
+            success.append(success_rate(agent, goal_env, args.episodes, 1000 + args.seed))
         print(f"{policy:8s}: steps {steps[-1]:7d}  success {success[-1]:.2f}")
     return {
         "policy": policy,

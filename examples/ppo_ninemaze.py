@@ -12,9 +12,10 @@ start (0, 0), where one memorised action sequence solves the task whatever is se
 * ``pixels``: ``CnnPolicy`` on the raw RGB tiles.
 * ``oracle``: the true endogenous state (the agent's cell) as a ``Discrete`` observation.
 
-Every ``eval_every`` steps each agent runs ``eval_episodes`` deterministic episodes;
-the success rate (goal reached) against environment steps is printed, saved as JSON
-and plotted.
+Every ``eval_every`` steps SB3's ``EvalCallback`` runs ``eval_episodes`` deterministic
+episodes of each agent (``info["is_success"]``: goal reached; also at the first and last
+step); the success rate against environment steps is printed, saved as JSON and
+plotted. ``--tensorboard DIR`` logs SB3's training curves.
 
 Run:
     python examples/ppo_ninemaze.py            # full scale (minutes), writes examples/results/
@@ -30,9 +31,14 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from goal_success import plot_success, success_rate, write_results  # beside this script
+from goal_success import (  # beside this script
+    check_sb3_flags,
+    plot_success,
+    success_rate,
+    write_results,
+)
 from stable_baselines3 import PPO
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
 
 import exo_envs  # noqa: F401  (registers the envs)
@@ -69,6 +75,8 @@ class Args:
     """where the JSON and the plot go"""
     fixed_start: bool = False
     """start every episode at (0, 0) as registered (default: a random cell)"""
+    tensorboard: str = ""
+    """SB3 TensorBoard log folder (default: none)"""
     quick: bool = False
     """tiny budgets, for tests"""
 
@@ -85,6 +93,7 @@ def parse_args() -> Args:
         else:
             parser.add_argument(flag, type=type(value), default=value)
     args = Args(**vars(parser.parse_args()))
+    check_sb3_flags(parser, args.tensorboard)
     if args.quick:
         args.budget, args.pretrain_steps, args.train_steps = 700, 300, 60
         args.seeds, args.eval_every, args.eval_episodes = [0], 350, 1
@@ -116,32 +125,6 @@ class TrueState(gym.ObservationWrapper):
 
     def observation(self, observation):
         return self._state
-
-
-class SuccessCurve(BaseCallback):
-    """Every ``every`` steps: success rate of deterministic episodes on ``eval_env``."""
-
-    def __init__(self, eval_env: gym.Env, every: int, episodes: int, offset: int, seed: int):
-        super().__init__()
-        self.eval_env, self.every, self.episodes = eval_env, every, episodes
-        self.offset, self.seed = offset, seed
-        self.points: list[tuple[int, float]] = []
-        self._next = 0
-
-    def _on_step(self) -> bool:
-        if self.num_timesteps >= self._next:
-            self._next += self.every
-            self.points.append((self.offset + self.num_timesteps, self.success_rate()))
-        return True
-
-    def _on_training_end(self) -> None:
-        self.points.append((self.offset + self.num_timesteps, self.success_rate()))
-
-    def success_rate(self) -> float:
-        def predict(obs):
-            return self.model.predict(obs, deterministic=True)
-
-        return success_rate(predict, self.eval_env, self.episodes, 10_000 * (self.seed + 1))
 
 
 def held_out_quality(
@@ -199,11 +182,43 @@ def run(variant: str, seed: int, args: Args) -> dict:
 
     pretrain_s = time.perf_counter() - start
     venv = make_vec_env(make_env, n_envs=4, seed=seed)
-    model = PPO(policy, venv, n_steps=128, batch_size=128, ent_coef=0.01, seed=seed, verbose=0)
-    curve = SuccessCurve(make_env(), args.eval_every, args.eval_episodes, offset, seed)
-    model.learn(max(args.budget - offset, 1), callback=curve)
-    steps, success = zip(*curve.points, strict=True)
-    reached = [s for s, rate in curve.points if rate >= 0.95]
+    model = PPO(
+        policy,
+        venv,
+        n_steps=128,
+        batch_size=128,
+        ent_coef=0.01,
+        seed=seed,
+        verbose=0,
+        tensorboard_log=args.tensorboard or None,
+    )
+    eval_env = make_vec_env(make_env, n_envs=1, seed=10_000 * (seed + 1))
+    evaluation = EvalCallback(
+        eval_env,
+        eval_freq=max(args.eval_every // venv.num_envs, 1),
+        n_eval_episodes=args.eval_episodes,
+        log_path=str(args.out / "evaluations" / f"ppo_{variant}_seed{seed}"),
+        verbose=0,
+    )
+    points = [(offset, success_rate(model, eval_env, args.eval_episodes))]
+    model.learn(
+        max(args.budget - offset, 1),
+        callback=evaluation,
+        progress_bar=True,
+        tb_log_name=f"ppo_{variant}_seed{seed}",
+    )
+    points += [
+        (offset + int(t), float(np.mean(s)))
+        for t, s in zip(
+            evaluation.evaluations_timesteps, evaluation.evaluations_successes, strict=True
+        )
+    ]
+    if points[-1][0] != offset + model.num_timesteps:
+        points.append(
+            (offset + model.num_timesteps, success_rate(model, eval_env, args.eval_episodes))
+        )
+    steps, success = zip(*points, strict=True)
+    reached = [s for s, rate in points if rate >= 0.95]
     result = {
         "variant": variant,
         "seed": seed,
@@ -216,7 +231,7 @@ def run(variant: str, seed: int, args: Args) -> dict:
     }
     print(
         f"{variant:8s} seed {seed}: "
-        + " ".join(f"{s}:{r:.2f}" for s, r in curve.points)
+        + " ".join(f"{s}:{r:.2f}" for s, r in points)
         + f" | steps to 95%: {result['steps_to_95']} | {result['total_s']} s"
     )
     return result

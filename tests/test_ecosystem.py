@@ -414,3 +414,23 @@ def test_discovery_from_a_minari_dataset_matches_the_trajectory(minari):
         results.append((held.as_dict(), codes))
     assert results[0][0] == results[1][0]
     assert np.array_equal(results[0][1], results[1][1])
+
+
+# ---------------------------------------------------------------- examples
+def test_examples_tensorboard_flag(tmp_path):
+    import importlib.util
+    import subprocess
+    import sys
+
+    logs = tmp_path / "tb"
+    done = subprocess.run(
+        [sys.executable, "examples/dqn_arm.py", "--quick", "--out", str(tmp_path),
+         "--tensorboard", str(logs)],
+        cwd=ROOT, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    if importlib.util.find_spec("tensorboard") is None:  # a clear error before any training
+        assert done.returncode == 2 and "pip install tensorboard" in done.stderr
+        assert not (tmp_path / "encoder_arm").exists()
+    else:
+        assert done.returncode == 0, done.stderr[-2000:]
+        assert list(logs.rglob("events.out.tfevents.*"))
