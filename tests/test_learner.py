@@ -13,7 +13,7 @@ import torch
 import exo_envs  # noqa: F401
 from acstate_wrapper.checkpoint import CheckpointError, load_model, save_model
 from acstate_wrapper.data import Trajectory, collect_random, sample_pairs, segment_horizon
-from acstate_wrapper.jobs.discover import score
+from acstate_wrapper.jobs.discover import discover, score
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.nn.encoders import MIN_TOKEN_WEIGHT, EncoderConfig, default_encoder_kind
 from acstate_wrapper.training import pairs
@@ -232,3 +232,35 @@ def test_default_encoder_kinds():
     assert default_encoder_kind((64, 64, 3)) == "cnn"
     assert default_encoder_kind((17,)) == "mlp"
     assert BottleneckConfig(quantizer="fsq", fsq_levels=(4, 3)).num_codes == 12
+
+
+def test_discovery_without_ground_truth_trains_saves_and_reports(tmp_path):
+    """An env without info['endo_state'] (a stock CartPole-like case): nothing to score,
+    but the encoder, metrics.json and report are still written."""
+
+    class NoTruth(gym.Wrapper):
+        def reset(self, **kwargs):
+            obs, _ = self.env.reset(**kwargs)
+            return obs, {}
+
+        def step(self, action):
+            obs, reward, terminated, truncated, _ = self.env.step(action)
+            return obs, reward, terminated, truncated, {}
+
+    gym.register("Test/NoTruthMaze-v0", lambda **kw: NoTruth(gym.make("ExoEnvs/NineMaze-v0", **kw)))
+    try:
+        model, report = discover(
+            "Test/NoTruthMaze-v0",
+            samples=300,
+            env_kwargs={"obs_type": "grid", "num_exo": 1},
+            config=TrainConfig(steps=60, batch_size=32, max_k=4, eval_every=20, num_threads=1),
+            out=tmp_path,
+            eval_samples=100,
+            progress=False,
+        )
+    finally:
+        gym.registry.pop("Test/NoTruthMaze-v0")
+    assert report.metrics is None and report.train_metrics is None
+    assert "No ground truth" in (tmp_path / "report.md").read_text()
+    assert json.loads((tmp_path / "metrics.json").read_text())["metrics"] is None
+    assert load_model(tmp_path / "encoder").n_codes == model.n_codes

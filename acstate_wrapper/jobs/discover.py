@@ -19,7 +19,7 @@ import numpy as np
 
 from acstate_wrapper.checkpoint import save_model
 from acstate_wrapper.data import Trajectory, collect_random
-from acstate_wrapper.ground_truth import ground_truth_of
+from acstate_wrapper.ground_truth import GroundTruth, ground_truth_of
 from acstate_wrapper.jobs.plots import plot_code_map, plot_cooccurrence
 from acstate_wrapper.jobs.reports import DiscoveryReport, discovery_markdown
 from acstate_wrapper.metrics import (
@@ -49,19 +49,17 @@ def make_env(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
 
 
 def score(
-    model: ACStateModel, train_traj: Trajectory, test_traj: Trajectory, env: gym.Env
-) -> tuple[DiscoveryMetrics, DiscoveryMetrics, np.ndarray, np.ndarray]:
-    """Held-out and training metrics, plus the codes of both trajectories."""
-    if train_traj.endo_states is None or test_traj.endo_states is None:
-        raise ValueError(
-            "metrics need ground truth: the env must report info['endo_state'] (every "
-            "exo_envs environment does)"
-        )
+    model: ACStateModel, train_traj: Trajectory, test_traj: Trajectory, env: gym.Env | None
+) -> tuple[DiscoveryMetrics | None, DiscoveryMetrics | None, np.ndarray, np.ndarray]:
+    """Held-out and training metrics (None without ``info["endo_state"]``), plus the codes
+    of both trajectories."""
     train_codes, test_codes = (
         model.encode(train_traj.observations),
         model.encode(test_traj.observations),
     )
-    table = ground_truth_of(env).transition_table
+    if train_traj.endo_states is None or test_traj.endo_states is None:
+        return None, None, train_codes, test_codes
+    table = None if env is None else ground_truth_of(env).transition_table
     held_out = evaluate_codes(
         train_codes,
         train_traj.endo_states,
@@ -104,6 +102,27 @@ def collect_runs(
     return env, trajectory, held_out
 
 
+def dataset_runs(
+    dataset: str | Path,
+    env_id: str | None,
+    env_kwargs: dict[str, Any],
+    held_out_fraction: float = 0.2,
+) -> tuple[gym.Env | None, Trajectory, Trajectory]:
+    """The env (``env_id``'s, else the one the dataset recorded, else None), and a
+    Minari dataset split in time: the earlier part for training, the last
+    ``held_out_fraction`` held out (no pair crosses the cut)."""
+    from acstate_wrapper.minari_io import load_minari, trajectory_from_minari
+
+    data = load_minari(dataset)
+    trajectory, held_out = trajectory_from_minari(data).split(held_out_fraction)
+    if env_id:
+        return make_env(env_id, env_kwargs), trajectory, held_out
+    try:
+        return data.recover_environment(), trajectory, held_out
+    except (ValueError, gym.error.Error, AttributeError, TypeError):
+        return None, trajectory, held_out  # no env recorded: train and save, no dynamics
+
+
 def discover(
     env_id: str,
     samples: int = 3000,
@@ -114,8 +133,14 @@ def discover(
     eval_samples: int = 3000,
     progress: bool = True,
     objective: str | None = None,
+    dataset: str | Path | None = None,
 ) -> tuple[ACStateModel, DiscoveryReport]:
     """Collect, train and evaluate on a fresh held-out trajectory; write results to ``out``.
+
+    ``dataset`` (a local Minari dataset id or folder) replaces collection: the encoder
+    trains on its earlier part and is scored on its last fifth (where its ``infos`` hold
+    ``endo_state``); ``env_id`` may then be empty (the dataset's recorded env is used
+    for the true dynamics, if any).
 
     ``objective`` (a name from :data:`~acstate_wrapper.training.objectives.OBJECTIVES`) overrides
     ``config.objective``; the baselines train the same encoder and bottleneck.
@@ -126,12 +151,17 @@ def discover(
     get_objective(config.objective)  # an unknown name fails before collecting
     timings: dict[str, float] = {}
     start = time.perf_counter()
-    env, trajectory, held_out = collect_runs(
-        env_id, env_kwargs, samples, eval_samples, seed, progress
-    )
+    if dataset is None:
+        env, trajectory, held_out = collect_runs(
+            env_id, env_kwargs, samples, eval_samples, seed, progress
+        )
+    else:
+        env, trajectory, held_out = dataset_runs(dataset, env_id, env_kwargs)
+        samples = len(trajectory)
     timings["collect"] = time.perf_counter() - start
     start = time.perf_counter()
-    result = train(trajectory, config, env.observation_space, progress=progress)
+    space = None if env is None else env.observation_space
+    result = train(trajectory, config, space, progress=progress)
     timings["train"] = time.perf_counter() - start
     start = time.perf_counter()
     metrics, train_metrics, train_codes, test_codes = score(result.model, trajectory, held_out, env)
@@ -160,7 +190,7 @@ def write_outputs(
     out: Path,
     model: ACStateModel,
     report: DiscoveryReport,
-    env: gym.Env,
+    env: gym.Env | None,
     train_traj: Trajectory,
     test_traj: Trajectory,
     train_codes: np.ndarray,
@@ -178,8 +208,10 @@ def write_outputs(
         },
     )
     (out / "metrics.json").write_text(json.dumps(report.as_dict(), indent=2))
-    assert test_traj.endo_states is not None and train_traj.endo_states is not None
-    truth = ground_truth_of(env)
+    if test_traj.endo_states is None or train_traj.endo_states is None:
+        (out / "report.md").write_text(discovery_markdown(report, 0))
+        return
+    truth = ground_truth_of(env) if env is not None else GroundTruth()
     n_endo = truth.num_states or int(test_traj.endo_states.max()) + 1
     counts = cooccurrence(test_traj.endo_states, test_codes, n_endo, model.n_codes)
     plot_cooccurrence(counts, out / "cooccurrence.png", f"{report.env_id}: held-out co-occurrence")

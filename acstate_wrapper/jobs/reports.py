@@ -30,8 +30,9 @@ class DiscoveryReport:
     env_kwargs: dict[str, Any]
     samples: int
     seed: int
-    metrics: DiscoveryMetrics
-    train_metrics: DiscoveryMetrics
+    metrics: DiscoveryMetrics | None
+    """Held-out metrics; None when the env reports no ``info["endo_state"]``."""
+    train_metrics: DiscoveryMetrics | None
     timings: dict[str, float]
     best_step: int
     memorised: bool
@@ -40,15 +41,20 @@ class DiscoveryReport:
 
     def as_dict(self) -> dict[str, Any]:
         data = asdict(self)
-        data["metrics"], data["train_metrics"] = (
-            self.metrics.as_dict(),
-            self.train_metrics.as_dict(),
-        )
+        for name in ("metrics", "train_metrics"):
+            metrics = getattr(self, name)
+            data[name] = None if metrics is None else metrics.as_dict()
         return data
 
     def table(self) -> str:
         """A short Markdown table of the held-out figures."""
         m = self.metrics
+        if m is None:
+            return (
+                "No ground truth: the env reports no `info['endo_state']`, so the codes "
+                "were trained and saved but cannot be scored "
+                f"({sum(self.timings.values()):.1f} s)."
+            )
         rows = [
             ("endo-state accuracy (held-out)", f"{100 * m.accuracy:.2f}%"),
             ("reverse purity (held-out)", f"{100 * m.reverse_purity:.2f}%"),
@@ -70,11 +76,17 @@ def discovery_markdown(
         f"# Latent-state discovery on `{report.env_id}`, objective `{report.objective}`",
         "",
         f"kwargs `{json.dumps(report.env_kwargs)}`, {report.samples} random-policy samples, seed "
-        f"{report.seed}; metrics on a fresh held-out trajectory of {report.metrics.steps} steps.",
+        f"{report.seed}; metrics on a held-out trajectory (fresh noise, another time block).",
         "",
         report.table(),
         "",
-        f"Training-block accuracy {100 * report.train_metrics.accuracy:.2f}% (for comparison); "
+    ]
+    if report.train_metrics is not None:
+        lines += [
+            f"Training-block accuracy {100 * report.train_metrics.accuracy:.2f}% (for "
+            "comparison); ",
+        ]
+    lines += [
         f"best checkpoint at step {report.best_step}; memorisation warning: {report.memorised}; "
         f"{mapped_codes} codes mapped to states.",
         "",
