@@ -17,6 +17,7 @@ from acstate_wrapper.jobs.discover import discover, score
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.nn.encoders import MIN_TOKEN_WEIGHT, EncoderConfig, default_encoder_kind
 from acstate_wrapper.training import pairs
+from acstate_wrapper.training.evaluation import DiscoveryWarning, TrainDiagnosis
 from acstate_wrapper.training.trainer import MemorisationWarning, TrainConfig, train
 
 SMALL = TrainConfig(steps=1500, max_k=8, eval_every=100, batch_size=128)
@@ -264,3 +265,23 @@ def test_discovery_without_ground_truth_trains_saves_and_reports(tmp_path):
     assert "No ground truth" in (tmp_path / "report.md").read_text()
     assert json.loads((tmp_path / "metrics.json").read_text())["metrics"] is None
     assert load_model(tmp_path / "encoder").n_codes == model.n_codes
+
+
+def test_self_diagnosis_flags_codes_that_do_not_explain_the_actions():
+    """Actions shuffled against the observations: no code can predict them, and the
+    diagnosis says so without ground truth (as for a distractor's tile)."""
+    env = gym.make("ExoEnvs/NineMaze-v0", obs_type="grid", num_exo=1)
+    real = collect_random(env, 600, seed=0, progress=False)
+    shuffled = dataclasses.replace(real, actions=np.random.default_rng(0).permutation(real.actions))
+    config = TrainConfig(steps=120, batch_size=64, max_k=4, eval_every=40, num_threads=1)
+    with pytest.warns(DiscoveryWarning, match="hardly better than chance"):
+        result = train(shuffled, config, env.observation_space, progress=False)
+    assert any("chance" in problem for problem in result.diagnosis.problems)
+
+
+def test_diagnosis_problems_from_hand_values():
+    good = TrainDiagnosis(0.4, float(np.log(4)), 0.99, memorised=False)
+    assert good.problems == []
+    unsettled = TrainDiagnosis(0.4, float(np.log(4)), 0.6, memorised=True)
+    assert [p.split(" ")[1] for p in unsettled.problems] == ["tile", "held-out"]
+    assert TrainDiagnosis(None, 1.0, None, memorised=False).problems == []

@@ -178,6 +178,7 @@ def discover(
         best_step=result.best_step,
         memorised=result.memorised,
         history=result.history,
+        diagnosis={} if result.diagnosis is None else result.diagnosis.as_dict(),
     )
     if out is not None:
         write_outputs(

@@ -51,7 +51,12 @@ from acstate_wrapper.nn.model import ACStateModel
 from acstate_wrapper.planning.goal_seeker import RANDOM_STEPS, GoalSeeker
 from acstate_wrapper.planning.latent_mdp import LatentMDP
 from acstate_wrapper.planning.planner import Planner
-from acstate_wrapper.training.trainer import MemorisationWarning, TrainConfig, train
+from acstate_wrapper.training.trainer import (
+    DiscoveryWarning,
+    MemorisationWarning,
+    TrainConfig,
+    train,
+)
 
 POLICIES = ("planner", "random")
 
@@ -234,6 +239,7 @@ def _fit(
         # the newest block holds states the older data lacks: a gap between training and
         # validation loss is expected while exploring, not a sign of memorisation
         warnings.simplefilter("ignore", MemorisationWarning)
+        warnings.simplefilter("ignore", DiscoveryWarning)  # early refits see little data
         result = train(trajectory, train_config, observation_space, progress=False, model=model)
     return result.model
 

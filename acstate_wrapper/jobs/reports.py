@@ -38,6 +38,9 @@ class DiscoveryReport:
     memorised: bool
     objective: str = "acstate"
     history: list[dict[str, float]] = field(default_factory=list)
+    diagnosis: dict[str, Any] = field(default_factory=dict)
+    """:class:`~acstate_wrapper.training.evaluation.TrainDiagnosis` as a dict, with its
+    ``problems``: what says, without ground truth, that the codes are not to be trusted."""
 
     def as_dict(self) -> dict[str, Any]:
         data = asdict(self)
@@ -89,6 +92,13 @@ def discovery_markdown(
     lines += [
         f"best checkpoint at step {report.best_step}; memorisation warning: {report.memorised}; "
         f"{mapped_codes} codes mapped to states.",
+        "",
+    ]
+    problems = report.diagnosis.get("problems", [])
+    lines += [
+        "**Self-diagnosis** (no ground truth used): "
+        + ("; ".join(problems) or "no problem found")
+        + ".",
         "",
     ]
     return markdown_document(lines, figures)

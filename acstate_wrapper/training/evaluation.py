@@ -7,17 +7,21 @@
   ``patience`` validations brought no improvement (cf. SB3's
   ``StopTrainingOnNoModelImprovement``);
 * :class:`MemorisationMonitor`: warns once when the held-out loss pulls away from the
-  training loss (codes acting as time stamps rather than agent states).
+  training loss (codes acting as time stamps rather than agent states);
+* :class:`TrainDiagnosis`: after training, what says (without ground truth) that the
+  codes are not to be trusted; a :class:`DiscoveryWarning` names each problem.
 """
 
 from __future__ import annotations
 
 import copy
 import warnings
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from acstate_wrapper.nn.model import ACStateModel
 from acstate_wrapper.training.objectives import ObjectiveSpec, encode_pair, per_token_nll
@@ -26,6 +30,65 @@ from acstate_wrapper.training.pairs import PairSource
 
 class MemorisationWarning(UserWarning):
     """The encoder fits the training block far better than the held-out block."""
+
+
+class DiscoveryWarning(UserWarning):
+    """The trained codes should not be trusted (see :attr:`TrainDiagnosis.problems`)."""
+
+
+MIN_ACTION_INFORMATION = 0.05
+"""The least fraction of the action's entropy (``log n_actions``) that codes of the agent's
+state must explain at short horizons on held-out data. Codes of exogenous noise explain
+none of it: NineMaze at 1,000 samples selected a distractor's tile, and its held-out loss
+(1.50 nats) exceeded chance (log 4 = 1.39)."""
+GATE_SETTLED = 0.9
+"""The selection gate has settled when one tile holds at least this weight."""
+
+
+@dataclass(frozen=True)
+class TrainDiagnosis:
+    """Signs, measured without ground truth, that the codes are not the agent's state.
+
+    Attributes:
+        short_horizon_loss: the multi-step inverse loss at ``k <= warmup_k`` on held-out
+            pairs (None for objectives that do not train the inverse model).
+        chance_loss: ``log(n_actions)``, the loss of codes that say nothing about actions.
+        gate_weight: the selected tile's weight (None without a tile-token encoder).
+        memorised: the memorisation check fired during training.
+    """
+
+    short_horizon_loss: float | None
+    chance_loss: float
+    gate_weight: float | None
+    memorised: bool
+
+    @property
+    def problems(self) -> list[str]:
+        """One sentence per problem found; empty when nothing looks wrong."""
+        found = []
+        loss, chance = self.short_horizon_loss, self.chance_loss
+        if loss is not None and chance - loss < MIN_ACTION_INFORMATION * chance:
+            found.append(
+                f"the codes predict the agent's actions hardly better than chance on held-out "
+                f"data (inverse loss {loss:.3f} nats at short horizons, chance "
+                f"{chance:.3f}): the encoder may follow exogenous noise (a distractor's "
+                "tile, say) rather than the agent; collect more samples"
+            )
+        if self.gate_weight is not None and self.gate_weight < GATE_SETTLED:
+            found.append(
+                f"the tile selection gate has not settled (largest weight "
+                f"{self.gate_weight:.2f} < {GATE_SETTLED}): the code may mix tiles; train "
+                "longer or collect more samples"
+            )
+        if self.memorised:
+            found.append(
+                "the held-out loss pulled away from the training loss (memorisation): "
+                "codes may be time stamps; collect more samples"
+            )
+        return found
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "problems": self.problems}
 
 
 class HeldOutProbe:
@@ -46,6 +109,17 @@ class HeldOutProbe:
         logits = model.inverse_logits(now.quantized.vectors, later.quantized.vectors, self.short.k)
         model.train()
         return per_token_nll(logits, self.short.actions)
+
+    @torch.no_grad()
+    def short_inverse_loss(self, model: ACStateModel) -> float:
+        """Multi-step inverse loss of the codes at short horizons (``k <= warmup_k``)."""
+        model.eval()
+        now, later = encode_pair(model, self.short)
+        logits = model.inverse_logits(now.quantized.vectors, later.quantized.vectors, self.short.k)
+        model.train()
+        if model.per_token:  # no codebook yet: the gate's choice of tile
+            return float(per_token_nll(logits, self.short.actions)[model.encoder.selected_token()])
+        return float(F.cross_entropy(logits, self.short.actions))
 
     @torch.no_grad()
     def noise_std(self, model: ACStateModel) -> float:

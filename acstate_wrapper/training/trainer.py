@@ -13,7 +13,9 @@ grows past ``memorisation_gap`` nats, a :class:`MemorisationWarning` names the s
 
 from __future__ import annotations
 
+import math
 import os
+import warnings
 from dataclasses import dataclass, field, replace
 
 import gymnasium as gym
@@ -26,16 +28,26 @@ from acstate_wrapper.nn.bottleneck import BottleneckConfig, codebook_stats
 from acstate_wrapper.nn.encoders import EncoderConfig
 from acstate_wrapper.nn.model import ACStateModel, ModelConfig
 from acstate_wrapper.training.evaluation import (
+    DiscoveryWarning,
     EarlyStopping,
     HeldOutProbe,
     MemorisationMonitor,
     MemorisationWarning,
+    TrainDiagnosis,
 )
 from acstate_wrapper.training.objectives import PairBatch, get_objective
 from acstate_wrapper.training.pairs import PairSource
 from acstate_wrapper.training.schedules import LinearRamp, SettleThenRate, UntilStep
 
-__all__ = ["MemorisationWarning", "TrainConfig", "TrainResult", "Trainer", "train"]
+__all__ = [
+    "DiscoveryWarning",
+    "MemorisationWarning",
+    "TrainConfig",
+    "TrainDiagnosis",
+    "TrainResult",
+    "Trainer",
+    "train",
+]
 
 
 @dataclass(frozen=True)
@@ -121,6 +133,8 @@ class TrainResult:
     history: list[dict[str, float]]
     best_step: int
     memorised: bool
+    diagnosis: TrainDiagnosis | None = None
+    """What says, without ground truth, that the codes are not to be trusted."""
 
 
 def for_objective(config: TrainConfig) -> TrainConfig:
@@ -291,13 +305,30 @@ class Trainer:
                 break
         bar.close()
         self.stopping.restore_best(self.model)
+        diagnosis = self._diagnose()
         self.model.eval()
         return TrainResult(
             model=self.model,
             history=self.history,
             best_step=self.stopping.best_step,
             memorised=self.memorisation.memorised,
+            diagnosis=diagnosis,
         )
+
+    def _diagnose(self) -> TrainDiagnosis:
+        """Check the trained codes without ground truth; warn about each problem."""
+        model = self.model
+        trains_inverse = self.objective.main_loss == "inverse"
+        diagnosis = TrainDiagnosis(
+            short_horizon_loss=self.val_probe.short_inverse_loss(model) if trains_inverse else None,
+            chance_loss=math.log(model.config.n_actions),
+            gate_weight=float(model.encoder.token_weights().max()) if model.tokenised else None,
+            memorised=self.memorisation.memorised,
+        )
+        for problem in diagnosis.problems:
+            if "memorisation" not in problem:  # the monitor has warned already
+                warnings.warn(DiscoveryWarning(problem), stacklevel=4)
+        return diagnosis
 
     def _begin_step(self, step: int) -> None:
         """Restart window, codebook start and the encoder's learning rate at ``step``."""
