@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING, Any
 
 from gymnasium.envs.registration import register, registry
 
+from exo_envs.suite import SUITE_SPECS
+
 if TYPE_CHECKING:  # the classes load on first use (PEP 562): ``import exo_envs`` stays cheap
     from exo_envs.arm.env import DistractorArmConfig, DistractorArmEnv
     from exo_envs.core import ExoBMDPEnv
@@ -104,6 +106,7 @@ ENV_SPECS: dict[str, dict] = {
     },
 }
 """Every registered id and its registration arguments (kwargs are JSON-serialisable)."""
+ENV_SPECS.update(SUITE_SPECS)  # stock envs with exogenous noise (exo_envs/suite.py)
 
 
 def register_envs() -> None:

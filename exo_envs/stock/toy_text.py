@@ -1,0 +1,128 @@
+"""Ground truth of Gymnasium's toy-text envs (FrozenLake, CliffWalking, Taxi): the state ``s``.
+
+``num_endo_states`` is ``nS`` and the transition table comes from ``P`` (the env must be
+deterministic: ``is_slippery=False``, Taxi without ``is_rainy`` or ``fickle_passenger``).
+
+Frames come from a private copy of the env's renderer, so the agent's env never holds a
+pygame surface (it stays picklable) and the frame is a function of ``s`` alone. Taxi's
+renderer draws the cab facing its last move, which ``s`` does not hold (measured in
+``tests/test_suite.py``: two frames of one state differ at 48x48); ``canonical=True`` (the
+default) draws every state facing south, ``canonical=False`` the stock way.
+FrozenLake's renderer hides the agent in a hole, so the hole states look alike; they end
+the episode, so a random-policy trajectory never shows them (its next frame is the reset).
+
+Example:
+    >>> import gymnasium as gym
+    >>> env = ToyTextGroundTruth(gym.make("FrozenLake-v1", is_slippery=False))
+    >>> _, info = env.reset(seed=0)
+    >>> info["endo_state"], env.num_endo_states, env.endo_transition(0, 2)
+    (0, 16, 1)
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from exo_envs.stock.ground_truth import GroundTruth
+
+TOY_TEXT_CLASSES = ("FrozenLakeEnv", "CliffWalkingEnv", "TaxiEnv")
+
+
+def transition_table(unwrapped: Any) -> np.ndarray:
+    """``int64[nS, nA]`` from a toy-text ``P``, or raise if any move is stochastic."""
+    n_states, n_actions = int(unwrapped.observation_space.n), int(unwrapped.action_space.n)
+    table = np.zeros((n_states, n_actions), dtype=np.int64)
+    for s in range(n_states):
+        for a in range(n_actions):
+            outcomes = [o for o in unwrapped.P[s][a] if o[0] > 0]
+            if len({int(o[1]) for o in outcomes}) != 1:
+                raise ValueError(
+                    f"{type(unwrapped).__name__} is stochastic (state {s}, action {a} leads to "
+                    f"{[int(o[1]) for o in outcomes]}); an Ex-BMDP needs deterministic control: "
+                    "make it with is_slippery=False (FrozenLake, CliffWalking) or "
+                    "is_rainy=False (Taxi)"
+                )
+            table[s, a] = int(outcomes[0][1])
+    return table
+
+
+class ToyTextGroundTruth(GroundTruth):
+    """Ground truth and canonical frames of a toy-text env.
+
+    Args:
+        env: a ``FrozenLake``, ``CliffWalking`` or ``Taxi`` env, deterministic.
+        canonical: draw each state one way (Taxi's cab always facing south); ``False``
+            draws the cab facing its last move, as the stock renderer does.
+
+    Raises:
+        TypeError: not one of those envs.
+        ValueError: a stochastic one.
+    """
+
+    def __init__(self, env: gym.Env, canonical: bool = True) -> None:
+        unwrapped = env.unwrapped
+        if type(unwrapped).__name__ not in TOY_TEXT_CLASSES:
+            raise TypeError(
+                f"ToyTextGroundTruth supports {TOY_TEXT_CLASSES}, got {type(unwrapped).__name__}"
+                ": use GroundTruth(env, state_fn=...) for other envs"
+            )
+        if getattr(unwrapped, "fickle_passenger", False):
+            raise ValueError(
+                "Taxi with fickle_passenger=True changes the destination at random; an Ex-BMDP "
+                "needs deterministic control: make it with fickle_passenger=False"
+            )
+        table = transition_table(unwrapped)
+        super().__init__(env, num_states=len(table))
+        gym.utils.RecordConstructorArgs.__init__(self, canonical=canonical)
+        self._table: np.ndarray = table
+        self.canonical = bool(canonical)
+        self._renderer: Any = None
+
+    def read_state(self) -> Any:
+        return self.env.unwrapped.s
+
+    def endo_transition(self, state: int, action: int) -> int:
+        return int(self._table[state, action])
+
+    def endo_transition_table(self) -> np.ndarray:
+        return self._table
+
+    @property
+    def endo_start_state(self) -> int:
+        """The most likely start state (``argmax`` of the initial distribution)."""
+        return int(np.argmax(self.env.unwrapped.initial_state_distrib))
+
+    def set_endo_state(self, state: int) -> Any:
+        unwrapped = self.env.unwrapped
+        unwrapped.s = int(state)
+        unwrapped.lastaction = None
+        return int(state)
+
+    @property
+    def render_mode(self) -> str | None:
+        return "rgb_array"
+
+    def render(self) -> np.ndarray:
+        """The frame of the current state, drawn by a private copy of the env's renderer."""
+        live = self.env.unwrapped
+        if self._renderer is None:
+            self._renderer = copy.copy(live)  # shares P and the map; owns its surfaces
+            for name in ("window_surface", "window", "clock"):
+                if hasattr(self._renderer, name):
+                    setattr(self._renderer, name, None)
+            self._renderer.render_mode = "rgb_array"
+        renderer = self._renderer
+        renderer.s = live.s
+        renderer.lastaction = None if self.canonical else live.lastaction
+        if self.canonical and hasattr(renderer, "taxi_orientation"):
+            renderer.taxi_orientation = 0
+        return renderer.render()
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderer"] = None  # pygame surfaces do not pickle; redrawn on demand
+        return state
