@@ -158,6 +158,12 @@ class Pixels(gym.Wrapper[np.ndarray, Any, Any, Any], gym.utils.RecordConstructor
         """How many frames the cache holds at most."""
         return self.config.cache_bytes // self._frame_bytes
 
+    def share_cache(self, other: Pixels) -> None:
+        """Use ``other``'s frame cache (for copies of one env whose frames are the same)."""
+        if other.size != self.size:
+            raise ValueError(f"cannot share a cache of {other.size} frames with {self.size}")
+        self._cache = other._cache
+
     def frame(self, obs: Any, info: dict[str, Any]) -> np.ndarray:
         """The frame of the current state: from the cache, or drawn (and cached)."""
         if self.max_cached == 0:

@@ -26,6 +26,7 @@ import numpy as np
 
 from exo_envs.core import ExoBMDPEnv
 from exo_envs.noise.pixels import Pixels
+from exo_envs.noise.shift import noise_layers
 from exo_envs.noise.stack import add_noise
 from exo_envs.stock.ground_truth import GroundTruth
 from exo_envs.validation import check_int
@@ -67,7 +68,7 @@ def make_adapter(env: gym.Env, layout_seed: int = 0, canonical: bool = True) -> 
     if type(env.unwrapped).__module__.startswith("minigrid"):
         from exo_envs.stock.minigrid_adapter import MiniGridGroundTruth
 
-        return MiniGridGroundTruth(env, layout_seed=layout_seed)
+        return MiniGridGroundTruth(env, layout_seed=layout_seed, stock_observation=False)
     raise TypeError(
         f"no ground-truth adapter for {type(env.unwrapped).__name__} (known: MiniGrid, "
         "FrozenLake, CliffWalking, Taxi): wrap it with exo_envs.stock.GroundTruth(env, "
@@ -163,6 +164,9 @@ class StockExoEnv(ExoBMDPEnv[np.ndarray]):
         self.base = make()
         self.adapter: GroundTruth = self.base.env
         self.stack = add_noise(self.base, list(noise or []), make_copy=make)
+        for layer in noise_layers(self.stack):  # a panel's copies draw the same frames
+            for clone in getattr(layer, "copies", []):
+                clone.share_cache(self.base)
         self.observation_space = self.stack.observation_space
         self.action_space = gym.spaces.Discrete(int(self.base.action_space.n))
         self._frame: np.ndarray | None = None
@@ -187,7 +191,8 @@ class StockExoEnv(ExoBMDPEnv[np.ndarray]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        self._frame, info = self.stack.reset(seed=seed, options=options)
+        frame, info = self.stack.reset(seed=seed, options=options)
+        self._frame = _own(frame)
         if self.render_mode == "human":
             self.render()
         return self._frame, info
@@ -196,7 +201,8 @@ class StockExoEnv(ExoBMDPEnv[np.ndarray]):
         if self._frame is None:
             raise gym.error.ResetNeeded("call reset() before step()")
         action = self._check_action(action)
-        self._frame, reward, terminated, truncated, info = self.stack.step(action)
+        frame, reward, terminated, truncated, info = self.stack.step(action)
+        self._frame = _own(frame)
         if self.render_mode == "human":
             self.render()
         return self._frame, float(reward), bool(terminated), bool(truncated), info
@@ -209,3 +215,8 @@ class StockExoEnv(ExoBMDPEnv[np.ndarray]):
     def close(self) -> None:
         self.stack.close()
         super().close()
+
+
+def _own(frame: np.ndarray) -> np.ndarray:
+    """A frame the caller may keep and modify: cached frames (read-only) are copied."""
+    return frame if frame.flags.writeable else frame.copy()

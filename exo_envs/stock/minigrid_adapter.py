@@ -74,13 +74,22 @@ class MiniGridGroundTruth(GroundTruth):
         env: a MiniGrid env (``gym.make("MiniGrid-...")``) whose step is deterministic.
         layout_seed: the seed of every reset (the layout, the start, the objects).
         tile_size: pixels per cell of the full-grid render.
+        stock_observation: keep MiniGrid's own observation (the agent's 7x7 view); False
+            returns ``{}`` instead, for stacks that only use the frames: the view is 85% of
+            a MiniGrid step (profiled on DoorKey-5x5: 14.7 of 17.5 s in ``gen_obs``).
 
     Raises:
         TypeError: not a MiniGrid env.
         ValueError: more than :data:`MAX_STATES` states.
     """
 
-    def __init__(self, env: gym.Env, layout_seed: int = 0, tile_size: int = 8) -> None:
+    def __init__(
+        self,
+        env: gym.Env,
+        layout_seed: int = 0,
+        tile_size: int = 8,
+        stock_observation: bool = True,
+    ) -> None:
         require_minigrid()
         from minigrid.minigrid_env import MiniGridEnv
 
@@ -97,6 +106,8 @@ class MiniGridGroundTruth(GroundTruth):
         self._grid_may_change_on_any_action = type(unwrapped).step is not MiniGridEnv.step
         self._enumeration: Enumeration | None = None
         self._key: StateKey | None = None
+        if not stock_observation:  # this instance only: its step and reset skip the view
+            unwrapped.gen_obs = _no_observation
 
     # ------------------------------------------------------------ states
     def _state_key(self, grid_bytes: bytes | None) -> StateKey:
@@ -221,6 +232,10 @@ class MiniGridGroundTruth(GroundTruth):
         state = self.__dict__.copy()
         state["_enumeration"] = None  # shared and large: found again after unpickling
         return state
+
+
+def _no_observation() -> dict[str, Any]:
+    return {}
 
 
 def _key_of(u: Any, grid_bytes: bytes) -> StateKey:
