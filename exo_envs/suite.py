@@ -22,7 +22,7 @@ ENTRY_POINT = "exo_envs.stock.env:StockExoEnv"
 OVERLAY: list[dict[str, Any]] = [{"kind": "overlay", "num_sprites": 3}]
 PANEL: list[dict[str, Any]] = [{"kind": "panel", "copies": 3}]
 MIXED: list[dict[str, Any]] = [
-    {"kind": "background"},
+    {"kind": "background", "key_colour": [0, 0, 0]},  # MiniGrid's black floor
     {"kind": "overlay", "num_sprites": 2, "shape": "disc"},
     {"kind": "lighting"},
     {"kind": "camera"},

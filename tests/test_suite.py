@@ -202,3 +202,21 @@ def test_stock_env_bad_inputs_name_the_fix():
         StockExoEnv("CartPole-v1")
     with pytest.raises(ValueError, match="size must be >= 1"):
         StockExoEnv("CliffWalking-v1", size=0)
+
+
+def test_discover_runs_and_scores_on_a_suite_env(tmp_path):
+    from acstate_wrapper.jobs.discover import discover
+    from acstate_wrapper.training.trainer import TrainConfig
+
+    config = TrainConfig(steps=30, batch_size=32, eval_every=10, num_threads=1)
+    _, report = discover(  # small frames: a 96x96 panel trains for a minute on this machine
+        "ExoEnvs/FrozenLakeOverlay-v0",
+        samples=300,
+        eval_samples=200,
+        env_kwargs={"size": 24},
+        config=config,
+        out=tmp_path,
+        progress=False,
+    )
+    assert 0.0 <= report.metrics.accuracy <= 1.0 and report.metrics.states_explored > 1
+    assert (tmp_path / "metrics.json").exists() and (tmp_path / "cooccurrence.png").exists()
