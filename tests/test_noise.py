@@ -276,3 +276,19 @@ def test_bad_inputs_raise_errors_that_name_the_fix(tmp_path):
         plain.reset(seed=0, options={"endo_state": 3})
     with pytest.raises(KeyError, match="GroundTruth"):
         Pixels(gym.make("CartPole-v1", render_mode="rgb_array"), cache_bytes=10**6).reset()
+
+
+def test_a_user_stack_reaches_its_ground_truth_through_the_wrappers():
+    stock = gym.make("CliffWalking-v1", render_mode="rgb_array")
+    moves = stock.unwrapped.P  # deterministic: one outcome per (state, action)
+    truth = GroundTruth(
+        stock,
+        state_fn=lambda e: e.unwrapped.s,
+        num_states=48,
+        transition=lambda s, a: int(moves[s][a][0][1]),
+    )
+    env = Lighting(Overlay(Pixels(truth, size=24, cache_bytes=2**20)))
+    _, info = env.reset(seed=0)
+    assert info["endo_state"] == 36 and env.get_wrapper_attr("num_endo_states") == 48
+    table = env.get_wrapper_attr("endo_transition_table")()
+    assert table.shape == (48, 4) and table[36, 0] == 24  # up from the start

@@ -192,6 +192,7 @@ class StockExoEnv(ExoBMDPEnv[np.ndarray]):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         frame, info = self.stack.reset(seed=seed, options=options)
+        info.setdefault("exo_state", np.zeros(0))  # (noise=[]: none)
         self._frame = _own(frame)
         if self.render_mode == "human":
             self.render()
@@ -202,6 +203,7 @@ class StockExoEnv(ExoBMDPEnv[np.ndarray]):
             raise gym.error.ResetNeeded("call reset() before step()")
         action = self._check_action(action)
         frame, reward, terminated, truncated, info = self.stack.step(action)
+        info.setdefault("exo_state", np.zeros(0))
         self._frame = _own(frame)
         if self.render_mode == "human":
             self.render()
