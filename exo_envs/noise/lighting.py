@@ -4,7 +4,10 @@ The brightness ``b`` and the three channel tints ``t_c`` each follow
 ``x' = rho * x + sqrt(1 - rho^2) * std * N(0, 1)`` (stationary standard deviation
 ``std``); the frame becomes ``frame * (1 + b) * (1 + t_c) + N(0, pixel_noise^2)``, clipped
 to ``[0, 255]``. The gain is kept >= 0.1 so the scene never goes black.
-``info["exo_state"]`` gets ``(b, t_r, t_g, t_b)``.
+``info["exo_state"]`` gets ``(b, t_r, t_g, t_b)``. The pixel noise is drawn as random
+bytes through the 256-quantile table of ``N(0, 1)`` (standard deviation 0.997): 2.5x
+faster than ``standard_normal`` at 48x48 (143 against 382 us a frame, measured on this
+busy machine), the normal draws being most of a step.
 
 Example:
     >>> import gymnasium as gym
@@ -19,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from statistics import NormalDist
 from typing import ClassVar
 
 import gymnasium as gym
@@ -28,6 +32,10 @@ from exo_envs.noise.stream import NoiseWrapper
 from exo_envs.validation import check_float
 
 MIN_GAIN = 0.1
+NORMAL_QUANTILES = np.array(
+    [NormalDist().inv_cdf((i + 0.5) / 256) for i in range(256)], dtype=np.float32
+)
+"""``N(0, 1)`` at the 256 quantiles ``(i + 0.5) / 256``: a random byte indexes it."""
 
 
 @dataclass(frozen=True)
@@ -88,6 +96,7 @@ class Lighting(NoiseWrapper):
         self._innovation = math.sqrt(1.0 - c.rho**2) * self._std
         self._state = np.zeros(4)
         self._noise = np.zeros((*self.frame_shape, 3), dtype=np.float32)
+        self._levels = NORMAL_QUANTILES * np.float32(self.config.pixel_noise)
 
     def _start(self, rng: np.random.Generator) -> None:
         self._state = rng.normal(0.0, 1.0, size=4) * self._std
@@ -99,8 +108,8 @@ class Lighting(NoiseWrapper):
 
     def _draw_pixel_noise(self, rng: np.random.Generator) -> None:
         if self.config.pixel_noise > 0:
-            self._noise = rng.standard_normal(self._noise.shape, dtype=np.float32)
-            self._noise *= np.float32(self.config.pixel_noise)
+            draws = np.frombuffer(rng.bytes(self._noise.size), dtype=np.uint8)
+            self._noise = np.take(self._levels, draws).reshape(self._noise.shape)
 
     def draw(self, frame: np.ndarray) -> np.ndarray:
         gain = np.maximum((1.0 + self._state[0]) * (1.0 + self._state[1:]), MIN_GAIN)

@@ -122,7 +122,9 @@ class Overlay(NoiseWrapper):
         alpha = self.config.opacity
         for (row, col), colour in zip(corners, self._colours, strict=True):
             patch = out[row : row + self.side, col : col + self.side]
-            if alpha >= 1.0:
+            if alpha >= 1.0 and self.config.shape == "block":
+                patch[...] = colour
+            elif alpha >= 1.0:
                 patch[self._mask] = colour
             else:
                 mixed = (1.0 - alpha) * patch[self._mask] + alpha * colour
