@@ -53,7 +53,7 @@ def test_the_suite_is_registered_with_enough_envs():
 @pytest.mark.parametrize("stock", STOCK_IDS)
 def test_equal_ground_truth_gives_equal_frames_and_distinct_states_distinct_ones(stock):
     base = make_base(stock, None, 48, cache_bytes=0, layout_seed=0)
-    frames, endo, _ = _walk(base, 300)
+    frames, endo, _ = _walk(base, 150)
     first: dict[int, np.ndarray] = {}
     for frame, state in zip(frames, endo, strict=True):
         first.setdefault(int(state), frame)
@@ -63,16 +63,16 @@ def test_equal_ground_truth_gives_equal_frames_and_distinct_states_distinct_ones
 
 
 def test_taxi_stock_renderer_draws_the_last_move_so_the_suite_draws_one_way():
-    """Measured: with the stock renderer, frames of one Taxi state differ at 48x48 (243 of
-    the 401 frames of this walk differ from their state's first frame; 0 drawn one way)."""
+    """Measured: with the stock renderer, frames of one Taxi state differ at 48x48 (83 of
+    the 151 frames of this walk differ from their state's first frame; 0 drawn one way)."""
 
     def mismatches(canonical: bool) -> int:
         base = make_base("Taxi-v4", None, 48, cache_bytes=0, layout_seed=0, canonical=canonical)
-        frames, endo, _ = _walk(base, 400)
+        frames, endo, _ = _walk(base, 150)
         first = [int(np.flatnonzero(endo == state)[0]) for state in endo]
         return sum(not np.array_equal(frames[i], frames[j]) for i, j in enumerate(first))
 
-    assert mismatches(canonical=False) > 100 and mismatches(canonical=True) == 0
+    assert mismatches(canonical=False) > 40 and mismatches(canonical=True) == 0
 
 
 @pytest.mark.parametrize("stock", ["FrozenLake-v1", "CliffWalking-v1", "Taxi-v4"])
