@@ -116,7 +116,8 @@ class Lighting(NoiseWrapper):
         lit = frame * gain.astype(np.float32)
         if self.config.pixel_noise > 0:
             lit += self._noise
-        return np.clip(lit, 0.0, 255.0).astype(np.uint8)
+        np.clip(lit, 0.0, 255.0, out=lit)
+        return lit.astype(np.uint8)
 
     def exo_state(self) -> np.ndarray:
         return self._state.copy()
