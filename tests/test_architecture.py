@@ -23,8 +23,13 @@ LAYERS: list[tuple[str, int, str]] = [
     ("exo_envs.grid", 0, "exo_envs.grid"),
     ("exo_envs.viewer", 0, "exo_envs.viewer"),
     ("exo_envs.core", 1, "exo_envs.core"),
-    ("exo_envs", 2, "exo_envs.<family>"),  # maze/, arm/, house/, ...: one unit per family
+    ("exo_envs", 2, "exo_envs.<family>"),  # maze/, arm/, house/, noise/, ...: one unit each
+    ("exo_envs.stock", 3, "exo_envs.stock"),  # stock envs made Ex-BMDPs with noise/
+    ("exo_envs.suite", 4, "exo_envs.suite"),
+    ("exo_envs.play", 6, "exo_envs.play"),  # tools that make registered envs
+    ("exo_envs.noise.gallery", 6, "exo_envs.noise.gallery"),
     ("acstate_wrapper.data", 10, "acstate_wrapper.foundation"),
+    ("acstate_wrapper.minari_io", 10, "acstate_wrapper.foundation"),
     ("acstate_wrapper.metrics", 10, "acstate_wrapper.foundation"),
     ("acstate_wrapper.ground_truth", 10, "acstate_wrapper.foundation"),
     ("acstate_wrapper.nn", 11, "acstate_wrapper.nn"),
@@ -35,7 +40,7 @@ LAYERS: list[tuple[str, int, str]] = [
     ("acstate_wrapper.jobs", 14, "acstate_wrapper.jobs"),
     ("acstate_wrapper.cli", 15, "acstate_wrapper.cli"),
 ]
-TOPS = {"exo_envs": 3, "acstate_wrapper": 16}
+TOPS = {"exo_envs": 5, "acstate_wrapper": 16}
 """The package ``__init__`` modules sit above everything they re-export."""
 ENVS_FROM = 14
 """The lowest acstate_wrapper layer that may make environments (``exo_envs`` beyond its
