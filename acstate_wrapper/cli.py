@@ -8,6 +8,10 @@
 * ``acstate bench TABLE [TABLE ...]``: reproduce the paper's tables (or ``all``) beside the
   paper's numbers, writing Markdown, JSON and figures;
 * ``acstate demo``: make each registered env, step it and save a frame.
+
+Every number is checked by the parser (a range error names the option), a bad
+``--env-kwargs`` gets the same error in every subcommand, and output folders are checked
+before any work starts.
 """
 
 from __future__ import annotations
@@ -15,25 +19,163 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-from collections.abc import Sequence
+import os
+import re
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 DEFAULT_ENV_ID = "ExoEnvs/NineMaze-v0"
 DEFAULT_ENV_KWARGS = {"obs_type": "grid"}
 EXPLORE_ENV_ID = "ExoEnvs/ResetMaze-v0"
 EXPLORE_ENV_KWARGS = {"obs_type": "grid"}
+OBJECTIVE_NAMES = (
+    "acstate",
+    "autoencoder",
+    "contrastive",
+    "forward",
+    "one_step_inverse",
+    "simclr",
+)
+"""acstate_wrapper.training.objectives.OBJECTIVES (listed here so that ``--help`` does not
+import torch; a test keeps the two equal)."""
+ENCODER_KINDS = ("auto", "mlp", "cnn", "tiles")
+POLICIES = ("planner", "random")
+MAX_SAMPLES = 10_000_000
+
+EXAMPLES = """examples:
+  acstate discover                                  # NineMaze grid, 3,000 samples
+  acstate discover ExoEnvs/DistractorArmSmall-v0 --samples 14000 --out runs/arm
+  acstate discover --env-kwargs '{"obs_type": "pixels"}' --objective autoencoder
+  acstate evaluate runs/discover/NineMaze-v0/encoder --samples 5000
+  acstate explore --samples 10000 --planning-trials 50
+  acstate bench mazes --quick
+  acstate demo --steps 50 --out runs/demo
+"""
 
 
-def _env_kwargs(args: argparse.Namespace) -> dict:
+def _plain(text: str | None) -> str:
+    """Help text without reStructuredText markup (``code`` and `code` become code)."""
+    return re.sub(r"``?([^`]+)``?", r"\1", text or "").strip()
+
+
+def int_in(low: int, high: int | None = None) -> Callable[[str], int]:
+    """An argparse ``type`` accepting integers in ``[low, high]`` (``1_000`` allowed).
+
+    Example:
+        >>> int_in(1, 10)("3")
+        3
+        >>> int_in(1)("0")
+        Traceback (most recent call last):
+        ...
+        argparse.ArgumentTypeError: must be an integer >= 1, got 0
+    """
+    span = f">= {low}" if high is None else f"in [{low}, {high}]"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer {span}, got {text!r}") from None
+        if value < low or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"must be an integer {span}, got {value}")
+        return value
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def json_object(text: str) -> dict[str, Any]:
+    """An argparse ``type`` for ``--env-kwargs``: a JSON object with string keys.
+
+    Example:
+        >>> json_object('{"obs_type": "grid"}')
+        {'obs_type': 'grid'}
+        >>> json_object("[1, 2]")
+        Traceback (most recent call last):
+        ...
+        argparse.ArgumentTypeError: must be a JSON object such as '{"obs_type": "grid"}', got a list
+    """
+    example = '\'{"obs_type": "grid"}\''
     try:
-        kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
+        value = json.loads(text)
     except json.JSONDecodeError as error:
-        raise SystemExit(
-            f'--env-kwargs must be a JSON object, e.g. \'{{"obs_type": "grid"}}\': {error}'
+        raise argparse.ArgumentTypeError(
+            f"must be a JSON object such as {example}, got invalid JSON ({error})"
         ) from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(
+            f"must be a JSON object such as {example}, got a {_json_kind(value)}"
+        )
+    return value
+
+
+def _json_kind(value: Any) -> str:
+    kinds = {list: "list", str: "string", bool: "boolean", int: "number", float: "number"}
+    return "null" if value is None else kinds.get(type(value), type(value).__name__)
+
+
+def _env_kwargs(args: argparse.Namespace, defaults: dict[str, Any]) -> dict[str, Any]:
+    kwargs = args.env_kwargs or {}
     if args.env_id is None:
-        return {**DEFAULT_ENV_KWARGS, **kwargs}
+        return {**defaults, **kwargs}
     return kwargs
+
+
+def registered_env_id(env_id: Any, source: str) -> str:
+    """``env_id`` read from a file, accepted only as a name in Gymnasium's registry.
+
+    Gymnasium's ``"module:Env-v0"`` form imports ``module``; an id that came from a file
+    (a checkpoint's ``extra.env_id``) must never choose code to import, so it must be a
+    registered id without ``:``. Ids typed on the command line are the user's choice
+    and are passed to ``gym.make`` as given.
+
+    Raises:
+        ValueError: not a registered id.
+    """
+    import gymnasium as gym
+
+    import exo_envs  # noqa: F401  (registers the ExoEnvs/ ids)
+
+    if not isinstance(env_id, str) or ":" in env_id or env_id not in gym.registry:
+        raise ValueError(
+            f"{source} names env id {env_id!r}, which is not a registered Gymnasium id "
+            "(ids read from files are only looked up in the registry, never imported); "
+            "pass the env id on the command line"
+        )
+    return env_id
+
+
+def _check_out(out: Path) -> Path:
+    from acstate_wrapper.run_folder import RUN_OUTPUTS, check_writable
+
+    try:
+        return check_writable(out, RUN_OUTPUTS)
+    except PermissionError as error:
+        raise ValueError(str(error)) from None
+
+
+def _check_memory(env_id: str, kwargs: dict[str, Any], samples: int) -> None:
+    """Refuse before collecting when ``samples`` observations cannot fit in memory."""
+    from acstate_wrapper.jobs.discover import make_env
+
+    env = make_env(env_id, kwargs)
+    space = env.observation_space
+    env.close()
+    shape = getattr(space, "shape", None) or ()
+    need = samples * int((getattr(space, "dtype", None) and space.dtype.itemsize) or 8)
+    for size in shape:
+        need *= int(size)
+    try:
+        available = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return
+    if need > available:
+        raise ValueError(
+            f"{samples:,} observations of {env_id} ({shape}, {space.dtype}) need "
+            f"{need / 2**30:.1f} GiB, more than the {available / 2**30:.1f} GiB of free memory; "
+            "pass fewer --samples or a smaller observation (e.g. obs_type grid)"
+        )
 
 
 def _train_config(args: argparse.Namespace):
@@ -58,13 +200,16 @@ def discover(args: argparse.Namespace) -> None:
     from acstate_wrapper.jobs.discover import discover as run_discovery
 
     env_id = args.env_id or DEFAULT_ENV_ID
-    out = Path(args.out or f"runs/discover/{env_id.split('/')[-1]}")
+    out = _check_out(Path(args.out or f"runs/discover/{env_id.split('/')[-1]}"))
+    kwargs = _env_kwargs(args, DEFAULT_ENV_KWARGS)
+    config = _train_config(args)
+    _check_memory(env_id, kwargs, args.samples + args.eval_samples)
     _, report = run_discovery(
         env_id,
         samples=args.samples,
         seed=args.seed,
-        env_kwargs=_env_kwargs(args),
-        config=_train_config(args),
+        env_kwargs=kwargs,
+        config=config,
         out=out,
         eval_samples=args.eval_samples,
         progress=not args.quiet,
@@ -84,9 +229,21 @@ def evaluate(args: argparse.Namespace) -> None:
     from acstate_wrapper.jobs.discover import HELD_OUT_SEED_OFFSET, make_env, score
 
     extra = read_config(args.encoder).get("extra", {})
-    env_id = args.env_id or extra.get("env_id") or DEFAULT_ENV_ID
-    kwargs = json.loads(args.env_kwargs) if args.env_kwargs else extra.get("env_kwargs", {})
+    source = f"{args.encoder}/config.json"
+    if args.env_id is not None:
+        env_id = args.env_id
+    elif "env_id" in extra:
+        env_id = registered_env_id(extra["env_id"], source)
+    else:
+        env_id = DEFAULT_ENV_ID
+    if args.env_kwargs is not None:
+        kwargs = args.env_kwargs
+    else:
+        kwargs = extra.get("env_kwargs", {})
+        if not isinstance(kwargs, dict):
+            raise ValueError(f"{source}: extra.env_kwargs must be a JSON object, got {kwargs!r}")
     model = load_model(args.encoder)
+    _check_memory(env_id, kwargs, 2 * args.samples)
     env = make_env(env_id, kwargs)
     if env.observation_space.shape != model.config.obs_shape:
         raise SystemExit(
@@ -109,16 +266,15 @@ def explore(args: argparse.Namespace) -> None:
     from acstate_wrapper.jobs.explore import ExploreConfig, run_exploration
 
     env_id = args.env_id or EXPLORE_ENV_ID
-    kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
-    if args.env_id is None:
-        kwargs = {**EXPLORE_ENV_KWARGS, **kwargs}
+    kwargs = _env_kwargs(args, EXPLORE_ENV_KWARGS)
+    out = _check_out(Path(args.out or f"runs/explore/{env_id.split('/')[-1]}-{args.policy}"))
     config = ExploreConfig(samples=args.samples, policy=args.policy, seed=args.seed)
     if args.n_codes is not None:
         bottleneck = dataclasses.replace(config.train.bottleneck, n_codes=args.n_codes)
         config = dataclasses.replace(
             config, train=dataclasses.replace(config.train, bottleneck=bottleneck)
         )
-    out = Path(args.out or f"runs/explore/{env_id.split('/')[-1]}-{args.policy}")
+    _check_memory(env_id, kwargs, 2 * args.samples + config.eval_samples)
     run_exploration(env_id, kwargs, config, out, args.planning_trials, progress=not args.quiet)
     print((out / "report.md").read_text())
     print(f"encoder, explore.json, report.md and plots written to {out}/")
@@ -139,8 +295,9 @@ def demo(args: argparse.Namespace) -> None:
     import matplotlib.pyplot as plt
 
     import exo_envs
+    from acstate_wrapper.run_folder import check_writable
 
-    out = Path(args.out)
+    out = check_writable(Path(args.out))
     out.mkdir(parents=True, exist_ok=True)
     for env_id in exo_envs.ENV_SPECS:
         env = gym.make(env_id, render_mode="rgb_array")
@@ -154,63 +311,117 @@ def demo(args: argparse.Namespace) -> None:
 
 
 def _add_env_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--env-kwargs", default=None, help="gym.make kwargs as JSON")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--env-kwargs",
+        type=json_object,
+        default=None,
+        metavar="JSON",
+        help='gym.make kwargs as a JSON object, e.g. \'{"obs_type": "grid"}\'',
+    )
+    parser.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0, help="random seed")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="acstate", description=__doc__.splitlines()[0])
-    commands = parser.add_subparsers(dest="command", required=True)
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Defaults shown after each option; descriptions and the examples kept as written."""
 
-    d = commands.add_parser("discover", help=discover.__doc__, description=discover.__doc__)
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default is False:
+            return action.help  # "(default: None)" says nothing
+        return super()._get_help_string(action)
+
+
+def _command(commands, name: str, run: Callable[[argparse.Namespace], None]):
+    parser = commands.add_parser(
+        name,
+        help=_plain(run.__doc__),
+        description=_plain(run.__doc__),
+        formatter_class=_HelpFormatter,
+    )
+    parser.set_defaults(run=run)
+    return parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from acstate_wrapper import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="acstate",
+        description=_plain(__doc__.split("\n\n")[0] + "\n\n" + __doc__.split("\n\n")[1]),
+        epilog=EXAMPLES,
+        formatter_class=_HelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"acstate {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    samples = int_in(1, MAX_SAMPLES)
+
+    d = _command(commands, "discover", discover)
     d.add_argument(
         "env_id",
         nargs="?",
         default=None,
         help=f"Gymnasium id (default {DEFAULT_ENV_ID} with {json.dumps(DEFAULT_ENV_KWARGS)})",
     )
-    d.add_argument("--samples", type=int, default=3000, help="random-policy training steps")
-    d.add_argument("--eval-samples", type=int, default=3000, help="held-out steps")
+    d.add_argument(
+        "--samples", type=int_in(20, MAX_SAMPLES), default=3000, help="random-policy training steps"
+    )
+    d.add_argument("--eval-samples", type=samples, default=3000, help="held-out steps")
     d.add_argument("--out", default=None, help="output folder (default runs/discover/NAME)")
-    d.add_argument("--steps", type=int, default=None, help="gradient steps at most")
-    d.add_argument("--max-k", type=int, default=None, help="largest multi-step horizon K")
-    d.add_argument("--n-codes", type=int, default=None, help="codebook size")
-    d.add_argument("--encoder", default=None, help="auto, mlp, cnn or tiles")
+    d.add_argument(
+        "--steps", type=int_in(1, 10**7), default=None, help="gradient steps at most (default 3000)"
+    )
+    d.add_argument(
+        "--max-k",
+        type=int_in(1, 10_000),
+        default=None,
+        help="largest multi-step horizon K (default 16)",
+    )
+    d.add_argument(
+        "--n-codes", type=int_in(1, 65_536), default=None, help="codebook size (default 128)"
+    )
+    d.add_argument("--encoder", choices=ENCODER_KINDS, default=None, help="encoder (default auto)")
     d.add_argument(
         "--objective",
+        choices=OBJECTIVE_NAMES,
         default=None,
-        help="training objective: acstate (default) or a baseline such as autoencoder "
-        "(an unknown name lists them all)",
+        help="training objective (default acstate; the others are baselines)",
     )
     _add_env_arguments(d)
-    d.set_defaults(run=discover)
 
-    e = commands.add_parser("evaluate", help=evaluate.__doc__, description=evaluate.__doc__)
-    e.add_argument("encoder", help="folder written by `acstate discover` (its encoder/)")
-    e.add_argument("env_id", nargs="?", default=None, help="default: the id it was trained on")
-    e.add_argument("--samples", type=int, default=3000)
+    e = _command(commands, "evaluate", evaluate)
+    e.add_argument("encoder", help="the encoder/ folder written by acstate discover")
+    e.add_argument(
+        "env_id", nargs="?", default=None, help="default: the registered id it was trained on"
+    )
+    e.add_argument("--samples", type=samples, default=3000, help="steps of each trajectory")
     _add_env_arguments(e)
-    e.set_defaults(run=evaluate)
 
-    x = commands.add_parser("explore", help=explore.__doc__, description=explore.__doc__)
+    x = _command(commands, "explore", explore)
     x.add_argument(
         "env_id",
         nargs="?",
         default=None,
         help=f"Gymnasium id (default {EXPLORE_ENV_ID} with {json.dumps(EXPLORE_ENV_KWARGS)})",
     )
-    x.add_argument("--samples", type=int, default=25_000, help="exploration steps")
-    x.add_argument("--policy", default="planner", help="planner (Algorithm 2) or random")
-    x.add_argument("--n-codes", type=int, default=None, help="codebook size")
     x.add_argument(
-        "--planning-trials", type=int, default=0, help="random start-goal trials to run after"
+        "--samples", type=int_in(2_000, MAX_SAMPLES), default=25_000, help="exploration steps"
+    )
+    x.add_argument(
+        "--policy", choices=POLICIES, default="planner", help="planner (Algorithm 2) or random"
+    )
+    x.add_argument(
+        "--n-codes", type=int_in(1, 65_536), default=None, help="codebook size (default 128)"
+    )
+    x.add_argument(
+        "--planning-trials",
+        type=int_in(0, 100_000),
+        default=0,
+        help="random start-goal trials to run after",
     )
     x.add_argument("--out", default=None, help="output folder (default runs/explore/NAME)")
     _add_env_arguments(x)
-    x.set_defaults(run=explore)
 
-    b = commands.add_parser("bench", help=bench.__doc__, description=bench.__doc__)
+    b = _command(commands, "bench", bench)
     b.add_argument(
         "table",
         nargs="+",
@@ -219,13 +430,13 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true", help="tiny scale, seconds (for tests)")
     b.add_argument("--out", default="benchmarks/results", help="results folder")
     b.add_argument("--quiet", action="store_true", help="no progress output")
-    b.set_defaults(run=bench)
 
-    m = commands.add_parser("demo", help=demo.__doc__)
-    m.add_argument("--steps", type=int, default=20)
-    m.add_argument("--seed", type=int, default=0)
-    m.add_argument("--out", default="runs/demo")
-    m.set_defaults(run=demo)
+    m = _command(commands, "demo", demo)
+    m.add_argument(
+        "--steps", type=int_in(0, 100_000), default=20, help="random steps before the frame"
+    )
+    m.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0, help="random seed")
+    m.add_argument("--out", default="runs/demo", help="folder for the PNG frames")
     return parser
 
 

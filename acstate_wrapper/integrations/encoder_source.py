@@ -76,14 +76,72 @@ def load_frozen(checkpoint: PathLike) -> ACStateModel:
     return model.requires_grad_(False)
 
 
-def encode_batch(memo: CodeMemo, observations: np.ndarray, one_hot: bool) -> np.ndarray:
+def checked_batch(
+    observations: np.ndarray, model: ACStateModel, space: spaces.Box | None = None
+) -> np.ndarray:
+    """``observations`` as the encoder's dtype, after checking they are ones it can encode.
+
+    A float observation from a float space of another precision (a float64 array from a
+    float32 ``Box``, say) is cast; an observation of the wrong shape, with NaN or inf, or
+    (given ``space``) outside the space's bounds raises instead of returning a code.
+
+    Raises:
+        ValueError: the wrong shape, NaN or inf, or values outside ``space``.
+        TypeError: a dtype that cannot be cast safely (floats for an integer encoder).
+
+    Example:
+        >>> from acstate_wrapper.nn.model import ModelConfig
+        >>> model = ACStateModel(ModelConfig(obs_shape=(2,), obs_dtype="float32",
+        ...                                  obs_low=0.0, obs_high=1.0, n_actions=2, max_k=2))
+        >>> checked_batch(np.array([[0.5, np.nan]]), model)
+        Traceback (most recent call last):
+        ...
+        ValueError: observation 0 has NaN or inf values; the encoder needs finite observations
+    """
+    batch = np.asarray(observations)
+    expected = tuple(model.config.obs_shape)
+    if batch.shape[1:] != expected:
+        raise ValueError(
+            f"an observation of shape {batch.shape[1:]} was given; the encoder encodes shape "
+            f"{expected} (check the env's wrappers, or pass one observation, not a batch)"
+        )
+    dtype = np.dtype(model.config.obs_dtype)
+    if batch.dtype.kind == "f":
+        finite = np.isfinite(batch.reshape(len(batch), -1)).all(axis=1)
+        if not finite.all():
+            raise ValueError(
+                f"observation {int(np.argmin(finite))} has NaN or inf values; the encoder needs "
+                "finite observations"
+            )
+    if batch.dtype != dtype and not (batch.dtype.kind in "biu" or dtype.kind == "f"):
+        raise TypeError(
+            f"observations of dtype {batch.dtype} cannot be encoded by an encoder trained on "
+            f"{dtype} without losing values; convert them (or wrap an env that yields {dtype})"
+        )
+    if space is not None and len(batch):
+        low, high = space.low, space.high
+        if low.min() == low.max() and high.min() == high.max():  # scalar bounds: one pass
+            outside = batch.min() < low.flat[0] or batch.max() > high.flat[0]
+        else:
+            outside = bool(np.any(batch < low) or np.any(batch > high))
+        if outside:
+            raise ValueError(
+                f"observations outside the observation space {space} (values from "
+                f"{batch.min()} to {batch.max()}); the encoder only knows observations the "
+                "env can produce"
+            )
+    return batch.astype(dtype, copy=False)
+
+
+def encode_batch(
+    memo: CodeMemo, observations: np.ndarray, one_hot: bool, space: spaces.Box | None = None
+) -> np.ndarray:
     """Codes (or one-hot rows) of a batch; unseen observations in one forward pass.
 
-    The wrappers' encoders stay frozen in eval mode and their observation space was
-    checked at construction, so this skips :meth:`ACStateModel.encode`'s per-call mode
-    switching and checks.
+    The observations are checked first (:func:`checked_batch`); the encoder stays
+    frozen in eval mode, so this skips :meth:`ACStateModel.encode`'s mode switching.
     """
-    codes = memo.encode(np.asarray(observations))
+    codes = memo.encode(checked_batch(observations, memo.model, space))
     if one_hot:
         return np.eye(memo.model.n_codes, dtype=np.float32)[codes]
     return codes

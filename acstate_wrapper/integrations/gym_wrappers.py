@@ -31,7 +31,7 @@ from acstate_wrapper.integrations.encoder_source import (
     encode_batch,
     load_frozen,
 )
-from acstate_wrapper.integrations.pretraining import pretrain_encoder
+from acstate_wrapper.integrations.pretraining import discard_temporary, pretrain_encoder
 from acstate_wrapper.nn.code_memo import CodeMemo
 from acstate_wrapper.training.trainer import TrainConfig
 
@@ -102,16 +102,25 @@ class ACStateObservation(
         checkpoint = os.fspath(checkpoint)
         gym.utils.RecordConstructorArgs.__init__(self, checkpoint=checkpoint, one_hot=one_hot)
         gym.ObservationWrapper.__init__(self, env)
-        self.model = load_frozen(checkpoint)
+        try:
+            self.model = load_frozen(checkpoint)
+            check_observation_space(
+                env.observation_space, self.model, checkpoint, "ACStateObservation"
+            )
+        except Exception:
+            if pretrain_steps is not None and save_dir is None:
+                discard_temporary(checkpoint)  # no acstate-* folder left behind
+            raise
         self.memo = CodeMemo(self.model)
-        check_observation_space(env.observation_space, self.model, checkpoint, "ACStateObservation")
         self.checkpoint = checkpoint
         self.one_hot = one_hot
         self.observation_space = code_space(self.model.n_codes, one_hot)
 
     def observation(self, observation: np.ndarray) -> int | np.ndarray:
         """The code of one observation: a Python ``int``, or its one-hot vector."""
-        encoded = encode_batch(self.memo, np.asarray(observation)[None], self.one_hot)[0]
+        encoded = encode_batch(
+            self.memo, np.asarray(observation)[None], self.one_hot, self.env.observation_space
+        )[0]
         return encoded if self.one_hot else int(encoded)
 
     def __getstate__(self) -> dict[str, Any]:
@@ -163,4 +172,6 @@ class ACStateVectorObservation(VectorObservationWrapper, gym.utils.RecordConstru
 
     def observations(self, observations: np.ndarray) -> np.ndarray:
         """``int64[num_envs]`` codes, or ``float32[num_envs, n_codes]`` one-hot."""
-        return encode_batch(self.memo, observations, self.one_hot)
+        return encode_batch(
+            self.memo, observations, self.one_hot, self.env.single_observation_space
+        )

@@ -4,16 +4,19 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import shutil
 import tempfile
 from pathlib import Path
 
 import gymnasium as gym
+import numpy as np
 from gymnasium import spaces
 
 from acstate_wrapper.checkpoint import save_model
-from acstate_wrapper.data import collect_random
+from acstate_wrapper.data import Trajectory, collect_random
 from acstate_wrapper.integrations.encoder_source import PathLike
 from acstate_wrapper.training.trainer import TrainConfig, train
+from exo_envs.validation import check_int
 
 
 def _env_copy(env: gym.Env) -> gym.Env:
@@ -68,26 +71,58 @@ def pretrain_encoder(
             f"AC-State encodes Box observations, got {env.observation_space}; flatten or "
             "select the image first (e.g. gymnasium.wrappers.FlattenObservation)"
         )
+    n_steps = check_int(n_steps, "pretrain_steps", low=2)
     config = config or TrainConfig()
     twin = _env_copy(env)
     try:
         trajectory = collect_random(twin, n_steps, seed=seed, progress=progress)
     finally:
         twin.close()
+    trajectory = _in_space_dtype(trajectory, env.observation_space)
     result = train(trajectory, config, env.observation_space, progress=progress)
-    folder = Path(save_dir) if save_dir is not None else Path(tempfile.mkdtemp(prefix="acstate-"))
-    save_model(
-        result.model,
-        folder,
-        extra={
-            "pretrain": {
-                "env_id": env.spec.id if env.spec is not None else None,
-                "n_steps": n_steps,
-                "seed": seed,
-                "train_config": dataclasses.asdict(config),
-                "best_step": result.best_step,
-                "memorised": result.memorised,
-            }
-        },
-    )
+    temporary = save_dir is None
+    folder = Path(tempfile.mkdtemp(prefix="acstate-")) if temporary else Path(save_dir)
+    try:
+        save_model(
+            result.model,
+            folder,
+            extra={
+                "pretrain": {
+                    "env_id": env.spec.id if env.spec is not None else None,
+                    "n_steps": n_steps,
+                    "seed": seed,
+                    "train_config": dataclasses.asdict(config),
+                    "best_step": result.best_step,
+                    "memorised": result.memorised,
+                }
+            },
+        )
+    except BaseException:
+        if temporary:
+            shutil.rmtree(folder, ignore_errors=True)
+        raise
     return folder
+
+
+def _in_space_dtype(trajectory: Trajectory, space: spaces.Box) -> Trajectory:
+    """The trajectory with observations in the space's dtype (an env may return float64
+    arrays from a float32 space; the encoder must be trained on what the space declares,
+    or the wrapper would refuse its own checkpoint)."""
+    dtype = np.dtype(space.dtype)
+    observations = trajectory.observations
+    if observations.dtype == dtype:
+        return trajectory
+    if observations.dtype.kind == "f" and dtype.kind in "iu":
+        raise TypeError(
+            f"the env returned {observations.dtype} observations from a {dtype} observation "
+            "space; fix the env (or wrap it with gymnasium.wrappers.DtypeObservation)"
+        )
+    return dataclasses.replace(trajectory, observations=observations.astype(dtype))
+
+
+def discard_temporary(folder: PathLike) -> None:
+    """Remove a checkpoint folder :func:`pretrain_encoder` made in the temp dir (after a
+    wrapper that pretrained failed to use it)."""
+    folder = Path(folder)
+    if folder.parent == Path(tempfile.gettempdir()) and folder.name.startswith("acstate-"):
+        shutil.rmtree(folder, ignore_errors=True)

@@ -610,10 +610,23 @@ def _write_outputs(
     planning: PlanningResult | None,
     walk: Trajectory,
 ) -> None:
+    from acstate_wrapper.run_folder import RUN_OUTPUTS, atomic_folder
+
+    with atomic_folder(out, owned=RUN_OUTPUTS) as staged:  # the whole folder at once
+        _write_outputs_to(staged, env, model, report, planning, walk)
+
+
+def _write_outputs_to(
+    out: Path,
+    env: gym.Env,
+    model: ACStateModel,
+    report: ExploreReport,
+    planning: PlanningResult | None,
+    walk: Trajectory,
+) -> None:
     from acstate_wrapper.checkpoint import save_model
     from acstate_wrapper.jobs.plots import plot_exploration, plot_visitation
 
-    out.mkdir(parents=True, exist_ok=True)
     save_model(
         model, out / "encoder", extra={"env_id": report.env_id, "env_kwargs": report.env_kwargs}
     )

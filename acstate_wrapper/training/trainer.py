@@ -111,6 +111,42 @@ class TrainConfig:
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     bottleneck: BottleneckConfig = field(default_factory=BottleneckConfig)
 
+    def __post_init__(self) -> None:
+        """Refuse settings that cannot train (``steps=0``, ``max_k=0``, ``n_codes=0``, ...)
+        with a ValueError or TypeError naming the field, before any data is touched."""
+        from exo_envs.validation import check_choice, check_float, check_int
+
+        get_objective(self.objective)
+        for name, low in (("max_k", 1), ("steps", 1), ("batch_size", 1), ("warmup_k", 1)):
+            check_int(getattr(self, name), name, low)
+        for name in ("val_blocks", "eval_every", "patience"):
+            check_int(getattr(self, name), name, 1)
+        check_int(self.seed, "seed", 0)
+        if self.num_threads is not None:
+            check_int(self.num_threads, "num_threads", 1)
+        for name in ("lr", "kl_weight", "commitment_weight", "finetune_lr", "merge_tolerance"):
+            check_float(getattr(self, name), name, 0.0)
+        for name in ("kl_warmup", "quantize_after", "short_k_fraction", "settle"):
+            check_float(getattr(self, name), name, 0.0, 1.0)
+        check_float(self.restart_until, "restart_until", 0.0, 1.0)
+        check_float(self.memorisation_gap, "memorisation_gap", 0.0)
+        if not self.lr > 0:
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if not 0.0 < check_float(self.val_fraction, "val_fraction", 0.0, 1.0) < 1.0:
+            raise ValueError(f"val_fraction must be in (0, 1), got {self.val_fraction}")
+        if not isinstance(self.encoder, EncoderConfig):
+            raise TypeError(f"encoder must be an EncoderConfig, got {type(self.encoder).__name__}")
+        if not isinstance(self.bottleneck, BottleneckConfig):
+            raise TypeError(
+                f"bottleneck must be a BottleneckConfig, got {type(self.bottleneck).__name__}"
+            )
+        check_choice(self.encoder.kind, "encoder.kind", ("auto", "mlp", "cnn", "tiles"))
+        for name in ("hidden", "out_dim", "token_dim", "token_pool", "cnn_input"):
+            check_int(getattr(self.encoder, name), f"encoder.{name}", 1)
+        check_choice(self.bottleneck.quantizer, "bottleneck.quantizer", ("vq", "fsq"))
+        check_int(self.bottleneck.n_codes, "bottleneck.n_codes (the codebook size)", 1)
+        check_int(self.bottleneck.latent_dim, "bottleneck.latent_dim", 1)
+
 
 @dataclass
 class TrainResult:

@@ -18,6 +18,7 @@ from gymnasium import spaces
 from exo_envs.arm.distractors import DISTRACTORS, DistractorSpec, make_distractors
 from exo_envs.arm.render import CAMERAS, MIN_IMAGE_SIZE, ArmRenderer
 from exo_envs.core import ExoBMDPEnv
+from exo_envs.validation import check_int
 
 GRID_SIDE = 3
 NUM_CELLS = GRID_SIDE * GRID_SIDE
@@ -216,10 +217,14 @@ class DistractorArmEnv(ExoBMDPEnv[np.ndarray]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start a new episode; ``options={"endo_state": s}`` puts the arm's end effector
+        in cell ``s`` (an evaluation aid: planning benchmarks start from chosen cells)."""
         super().reset(seed=seed)
         rng = self.np_random
         config = self.config
-        if config.start is not None:
+        if options and "endo_state" in options:
+            self._cell = check_int(options["endo_state"], "options['endo_state']", 0, NUM_CELLS - 1)
+        elif config.start is not None:
             self._cell = int(config.start)
         elif config.goal is not None:
             self._cell = int(rng.choice(np.delete(np.arange(NUM_CELLS), config.goal)))

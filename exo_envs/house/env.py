@@ -29,6 +29,7 @@ from exo_envs.house.layout import (
     generate_house,
 )
 from exo_envs.house.raycaster import GridScene, render_panoramas
+from exo_envs.validation import check_int
 
 NUM_VIEWS = 12
 ELEVATIONS_DEG = (-30.0, 0.0, 30.0)
@@ -246,9 +247,15 @@ class HouseNavEnv(ExoBMDPEnv[np.ndarray]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start a new episode; ``options={"endo_state": s}`` starts at viewpoint ``s`` (an
+        evaluation aid: planning benchmarks start from chosen viewpoints)."""
         super().reset(seed=seed)
         rng = self.np_random
-        if self._start is not None:
+        if options and "endo_state" in options:
+            self._viewpoint_id = check_int(
+                options["endo_state"], "options['endo_state']", 0, self.num_endo_states - 1
+            )
+        elif self._start is not None:
             self._viewpoint_id = self._start
         elif self._goal is not None:
             others = np.delete(np.arange(self.num_endo_states), self._goal)

@@ -20,9 +20,12 @@ from exo_envs.core import ExoBMDPEnv
 from exo_envs.grid import MOVE_NAMES, NUM_MOVES
 from exo_envs.maze.layout import LAYOUTS, MazeLayout
 from exo_envs.maze.render import MazeRenderer
+from exo_envs.validation import check_int
 
 OBS_TYPES = ("pixels", "grid")
 EXO_BLOCK = 1024
+MAX_NUM_EXO = 1024
+"""The most exogenous mazes (and reset actions) an env accepts."""
 
 LayoutSpec = str | Sequence[str] | MazeLayout
 
@@ -169,16 +172,10 @@ class MultiMazeEnv(ExoBMDPEnv[np.ndarray]):
         config = self.config
         if config.obs_type not in OBS_TYPES:
             raise ValueError(f"obs_type must be one of {OBS_TYPES}, got {config.obs_type!r}")
-        for name in ("num_exo", "num_reset_actions", "tile_size"):
-            value = getattr(config, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise TypeError(f"{name} must be an int, got {value!r}")
-        if config.num_exo < 0:
-            raise ValueError(
-                f"num_exo must be >= 0 (0 means no exogenous mazes), got {config.num_exo}"
-            )
-        if config.num_reset_actions < 0:
-            raise ValueError(f"num_reset_actions must be >= 0, got {config.num_reset_actions}")
+        # bounded so that an absurd value fails here, not after building a billion mazes
+        check_int(config.num_exo, "num_exo", 0, MAX_NUM_EXO)
+        check_int(config.num_reset_actions, "num_reset_actions", 0, MAX_NUM_EXO)
+        check_int(config.tile_size, "tile_size", 1, 1024)
 
     def _cell_state(self, cell: tuple[int, int] | None, name: str) -> int:
         assert cell is not None
