@@ -362,9 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help=f"Gymnasium id (default {DEFAULT_ENV_ID} with {json.dumps(DEFAULT_ENV_KWARGS)})",
     )
-    d.add_argument(
-        "--samples", type=int_in(20, MAX_SAMPLES), default=3000, help="random-policy training steps"
-    )
+    d.add_argument("--samples", type=samples, default=3000, help="random-policy training steps")
     d.add_argument("--eval-samples", type=samples, default=3000, help="held-out steps")
     d.add_argument("--out", default=None, help="output folder (default runs/discover/NAME)")
     d.add_argument(
@@ -403,9 +401,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help=f"Gymnasium id (default {EXPLORE_ENV_ID} with {json.dumps(EXPLORE_ENV_KWARGS)})",
     )
-    x.add_argument(
-        "--samples", type=int_in(2_000, MAX_SAMPLES), default=25_000, help="exploration steps"
-    )
+    x.add_argument("--samples", type=samples, default=25_000, help="exploration steps")
     x.add_argument(
         "--policy", choices=POLICIES, default="planner", help="planner (Algorithm 2) or random"
     )

@@ -21,8 +21,9 @@ from acstate_wrapper.metrics import (
     tabular_inverse_loss,
 )
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
+from acstate_wrapper.nn.model import ACStateModel
 from acstate_wrapper.training.objectives import OBJECTIVES, PairBatch, augment, get_objective
-from acstate_wrapper.training.trainer import TrainConfig, train
+from acstate_wrapper.training.trainer import TrainConfig, for_objective, model_config_for, train
 from exo_envs.arm.env import MIDDLE_ROW, NUM_CELLS, transition_table
 
 FEW_STEPS = TrainConfig(steps=200, max_k=4, batch_size=64, eval_every=50)
@@ -54,17 +55,22 @@ def _loss(model, name: str, batch: PairBatch) -> float:
     return float(get_objective(name)(model.eval(), batch)["inverse"])
 
 
+def _untrained(trajectory, config, space=None) -> ACStateModel:
+    """The model ``train`` starts from (TrainConfig refuses steps=0)."""
+    config = for_objective(config)
+    torch.manual_seed(config.seed)
+    return ACStateModel(model_config_for(trajectory, config, space))
+
+
 @pytest.mark.parametrize("name", sorted(OBJECTIVES))
 def test_each_objective_trains_and_its_loss_falls(maze, name):
     env, trajectory = maze
     config = dataclasses.replace(FEW_STEPS, objective=name)
     batch = _fixed_batch(trajectory, one_step=get_objective(name).max_k == 1)
-    untrained = train(
-        trajectory, dataclasses.replace(config, steps=0), env.observation_space, progress=False
-    )
+    untrained = _untrained(trajectory, config, env.observation_space)
     trained = train(trajectory, config, env.observation_space, progress=False)
     assert trained.model.config.head == get_objective(name).head
-    before, after = _loss(untrained.model, name, batch), _loss(trained.model, name, batch)
+    before, after = _loss(untrained, name, batch), _loss(trained.model, name, batch)
     assert np.isfinite(after) and after < before, (before, after)
 
 
@@ -81,18 +87,19 @@ def test_a_baseline_checkpoint_round_trips_with_its_head(tmp_path, maze):
 
 def test_one_step_objectives_refuse_longer_horizons(maze):
     _, trajectory = maze
-    model = train(trajectory, dataclasses.replace(FEW_STEPS, steps=0), progress=False).model
+    model = _untrained(trajectory, FEW_STEPS)
     with pytest.raises(ValueError, match="max_k=1"):
         get_objective("one_step_inverse")(model, _fixed_batch(trajectory, one_step=False))
     with pytest.raises(ValueError, match="head='decoder'"):
         get_objective("autoencoder")(model, _fixed_batch(trajectory, one_step=False))
 
 
-def test_unknown_objective_and_table_names_list_the_valid_ones():
+def test_unknown_objective_and_table_names_list_the_valid_ones(capsys):
     with pytest.raises(ValueError, match="one_step_inverse"):
         get_objective("pixel_forward")
-    with pytest.raises(SystemExit, match="autoencoder"):
+    with pytest.raises(SystemExit):
         main(["discover", "--objective", "nope", "--samples", "50", "--quiet"])
+    assert "'acstate', 'autoencoder'" in capsys.readouterr().err
     with pytest.raises(SystemExit, match="'arm', 'codes', 'housenav', 'mazes', 'samples', 'all'"):
         main(["bench", "nope", "--quick", "--quiet"])
 

@@ -152,10 +152,11 @@ def test_random_steps_bound_k_to_their_plan():
     assert all(step + j <= plan_end[step] for step, j in zip(t.tolist(), k.tolist(), strict=True))
 
 
-def test_cli_explore_names_bad_arguments():
+def test_cli_explore_names_bad_arguments(capsys):
     from acstate_wrapper.cli import main
 
-    with pytest.raises(SystemExit, match="policy must be one of"):
+    with pytest.raises(SystemExit):
         main(["explore", "--policy", "greedy", "--quiet"])
+    assert "invalid choice: 'greedy' (choose from" in capsys.readouterr().err
     with pytest.raises(SystemExit, match="initial_random"):
         main(["explore", "--samples", "100", "--quiet"])

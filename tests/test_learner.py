@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 
 import gymnasium as gym
@@ -11,7 +12,7 @@ import pytest
 import torch
 
 import exo_envs  # noqa: F401
-from acstate_wrapper.checkpoint import CheckpointError, load_model, save_model
+from acstate_wrapper.checkpoint import CheckpointError, load_model, model_digest, save_model
 from acstate_wrapper.data import Trajectory, collect_random, sample_pairs, segment_horizon
 from acstate_wrapper.jobs.discover import score
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
@@ -209,6 +210,9 @@ def test_checkpoint_errors(tmp_path, trained):
         load_model(tmp_path / "enc")
     meta["model"]["bottleneck"]["latent_dim"] = 3  # weights no longer fit
     config_path.write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="changed after saving"):
+        load_model(tmp_path / "enc")
+    config_path.write_text(json.dumps({**meta, "model_sha256": model_digest(meta["model"])}))
     with pytest.raises(CheckpointError, match="do not fit"):
         load_model(tmp_path / "enc")
     config_path.write_text(json.dumps(meta)[:-5])
@@ -217,6 +221,10 @@ def test_checkpoint_errors(tmp_path, trained):
     (tmp_path / "enc" / "weights.safetensors").write_bytes(b"garbage")
     meta["model"]["bottleneck"]["latent_dim"] = trained.model.config.bottleneck.latent_dim
     config_path.write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="not the file config.json was saved with"):
+        load_model(tmp_path / "enc")
+    weights_sha = hashlib.sha256(b"garbage").hexdigest()
+    config_path.write_text(json.dumps({**meta, "weights_sha256": weights_sha}))
     with pytest.raises(CheckpointError, match="corrupt"):
         load_model(tmp_path / "enc")
 

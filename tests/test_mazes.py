@@ -192,8 +192,8 @@ def test_random_start_avoids_the_goal():
     ("kwargs", "error", "match"),
     [
         ({"obs_type": "rgb"}, ValueError, "obs_type must be one of"),
-        ({"num_exo": -1}, ValueError, "num_exo must be >= 0"),
-        ({"num_exo": 1.5}, TypeError, "num_exo must be an int"),
+        ({"num_exo": -1}, ValueError, r"num_exo must be in \[0, 1024\]"),
+        ({"num_exo": 1.5}, TypeError, "num_exo must be an integer"),
         ({"goal": (0, 5)}, ValueError, r"goal=\(0, 5\).*not a free cell"),
         ({"start": (20, 20)}, ValueError, "start=.*not a free cell"),
         ({"layout": "spiral"}, ValueError, "unknown layout 'spiral'"),

@@ -287,12 +287,12 @@ def test_code_memo_matches_the_encoder_and_stays_bounded(checkpoint):
     for action in np.random.default_rng(0).integers(4, size=300):
         observations.append(trajectory_env.step(int(action))[0])
     observations = np.stack(observations)
-    memo = CodeMemo(model, max_entries=20)
+    memo = CodeMemo(model, max_bytes=2000)
     assert memo.tile is not None  # keyed by the selected tile only
     for start in range(0, len(observations), 50):
         batch = observations[start : start + 50]
         np.testing.assert_array_equal(memo.encode(batch), model.encode(batch))
-        assert len(memo.codes) <= 20
+        assert memo.nbytes <= 2000 and len(memo.codes) < 50
 
 
 def test_gymnasium_vector_wrapper(checkpoint):
