@@ -14,8 +14,11 @@ What loading does and does not do:
   unknown key, sizes beyond :data:`MAX_PARAMETERS`, a file that is not UTF-8 JSON)
   raises :class:`CheckpointError` naming the field, *before* any module is allocated;
 * the weights must be the very file the config was saved with (``weights_sha256``) and
-  the model section must be unedited (``model_sha256``), so a mixed folder (new weights,
-  old config) or a hand-edited ``obs_low`` is refused instead of silently changing codes.
+  the model section must be unedited (``model_sha256``, and the copy of the section that
+  the weights file's header holds), so a mixed folder (new weights, old config) or a
+  hand-edited ``obs_low`` (even with ``model_sha256`` recomputed) is refused instead of
+  silently changing codes. Only a complete forgery (new weights file, both digests
+  recomputed) loads: that is a new checkpoint, which no loader can tell from a real one.
 
 :func:`save_model` writes the folder to a temporary sibling and swaps it into place
 (:mod:`acstate_wrapper.run_folder`): a reader sees the old or the new checkpoint.
@@ -61,6 +64,8 @@ LEGACY_FORMATS = (2,)
 WEIGHTS_FILE = "weights.safetensors"
 CONFIG_FILE = "config.json"
 MAX_CONFIG_BYTES = 1 << 20
+MODEL_METADATA = "acstate_model"
+"""The key under which the weights file's own header repeats the model section."""
 MAX_PARAMETERS = 1 << 27
 """The largest model a checkpoint may describe (134M parameters, 512 MiB in float32),
 checked from the config before anything is allocated."""
@@ -97,7 +102,8 @@ def save_model(
     model_section = json.loads(json.dumps(asdict(model.config)))
     state = {name: tensor.detach().contiguous() for name, tensor in model.state_dict().items()}
     with atomic_folder(folder, owned=(WEIGHTS_FILE, CONFIG_FILE)) as staged:
-        save_file(state, str(staged / WEIGHTS_FILE))
+        embedded = {MODEL_METADATA: _canonical(model_section).decode()}
+        save_file(state, str(staged / WEIGHTS_FILE), metadata=embedded)
         meta = {
             "format": CHECKPOINT_FORMAT,
             "acstate_version": __version__,
@@ -334,6 +340,23 @@ def read_config(folder: str | Path) -> dict[str, Any]:
     return meta
 
 
+def _embedded_model(data: bytes) -> bytes | None:
+    """The model section stored in a safetensors header's metadata, canonical, or None.
+
+    The header is 8 bytes of little-endian length, then that many bytes of JSON."""
+    if len(data) < 8:
+        return None
+    length = int.from_bytes(data[:8], "little")
+    if length > min(len(data) - 8, MAX_CONFIG_BYTES):
+        return None
+    try:
+        header = json.loads(data[8 : 8 + length].decode("utf-8"), parse_constant=_no_constant)
+        section = json.loads(header["__metadata__"][MODEL_METADATA], parse_constant=_no_constant)
+        return _canonical(section)
+    except (ValueError, KeyError, TypeError, RecursionError):
+        return None
+
+
 def _no_constant(name: str) -> None:
     raise ValueError(f"{name} is not allowed (JSON has no NaN or Infinity)")
 
@@ -394,6 +417,12 @@ def load_model(folder: str | Path) -> ACStateModel:
         raise CheckpointError(
             f"{weights_path} cannot be read ({error}); the checkpoint is corrupt"
         ) from None
+    if meta["format"] == CHECKPOINT_FORMAT and _embedded_model(data) != _canonical(meta["model"]):
+        raise CheckpointError(
+            f"{folder}/{CONFIG_FILE}: its model section differs from the one saved inside "
+            f"{WEIGHTS_FILE} (edited and re-signed?); the weights would be read with another "
+            "architecture or scaling. Restore the file, or retrain and save again"
+        )
     missing = sorted(set(expected) - set(state))
     unexpected = sorted(set(state) - set(expected))
     wrong = [

@@ -5,6 +5,7 @@ Each test reproduces one defect found on main and failed there."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import tempfile
@@ -18,7 +19,6 @@ import pytest
 import torch
 from gymnasium import spaces
 from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 import exo_envs  # noqa: F401
 from acstate_wrapper import cli
@@ -168,7 +168,7 @@ def test_save_model_keeps_the_old_checkpoint_until_the_new_one_is_whole(
     old_codes = load_model(folder).encode(probe)
     import acstate_wrapper.checkpoint as checkpoint
 
-    def half_write(state, path):
+    def half_write(state, path, metadata=None):
         Path(path).write_bytes(b"partial")
         raise OSError("disk full")
 
@@ -204,9 +204,8 @@ def test_discover_rerun_replaces_the_whole_folder_or_nothing(tmp_path, monkeypat
 
 def test_atomic_folder_refuses_to_replace_foreign_files(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
-    with pytest.raises(ValueError, match="notes.txt"):
-        with atomic_folder(tmp_path, owned=RUN_OUTPUTS):
-            pass
+    with pytest.raises(ValueError, match=r"notes\.txt"), atomic_folder(tmp_path, RUN_OUTPUTS):
+        pass
     assert (tmp_path / "notes.txt").read_text() == "mine"
 
 
@@ -394,6 +393,10 @@ def test_edited_bounds_that_pass_the_schema_are_refused(tmp_path, grid_checkpoin
     (folder / CONFIG_FILE).write_text(json.dumps(meta))
     with pytest.raises(CheckpointError, match="model section was changed after saving"):
         load_model(folder)
+    meta["model_sha256"] = model_digest(meta["model"])
+    (folder / CONFIG_FILE).write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="differs from the one saved inside"):
+        load_model(folder)
 
 
 @pytest.mark.parametrize(
@@ -415,68 +418,30 @@ def test_malformed_config_files_raise_checkpoint_error(tmp_path, grid_checkpoint
         load_model(folder)
 
 
-def _mutations():
-    scalar = st.one_of(
-        st.none(), st.booleans(), st.integers(-(2**70), 2**70),
-        st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8),
-    )  # fmt: skip
-    value = st.one_of(
-        scalar,
-        st.lists(scalar, max_size=4),
-        st.dictionaries(st.text(max_size=4), scalar, max_size=3),
-    )  # noqa: E501
-    paths = st.sampled_from(
-        ["format", "model", "extra", "weights_sha256", "model_sha256", "model.obs_shape",
-         "model.obs_dtype", "model.obs_low", "model.obs_high", "model.n_actions", "model.max_k",
-         "model.head_hidden", "model.k_embedding", "model.head", "model.encoder",
-         "model.encoder.kind", "model.encoder.hidden", "model.encoder.tile_width",
-         "model.encoder.token_mixing", "model.encoder.mixer_depth", "model.bottleneck",
-         "model.bottleneck.n_codes", "model.bottleneck.latent_dim", "model.bottleneck.quantizer",
-         "model.bottleneck.fsq_levels", "model.bottleneck.ema_decay"]
-    )  # fmt: skip
-    return st.tuples(paths, st.one_of(value, st.just("<delete>")), st.booleans())
+def _script(name: str):
+    """A benchmark script as a module (its fuzz strategies are shared with the long run)."""
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"benchmark_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
-def mutate(meta: dict, path: str, value, resign: bool) -> dict:
-    """``meta`` with one field set (or deleted); ``resign``: recompute model_sha256."""
-    meta = json.loads(json.dumps(meta))
-    *parents, leaf = path.split(".")
-    node = meta
-    for name in parents:
-        node = node[name]
-    if value == "<delete>":
-        node.pop(leaf, None)
-    else:
-        node[leaf] = value
-    if resign and isinstance(meta.get("model"), dict):
-        try:
-            meta["model_sha256"] = model_digest(meta["model"])
-        except ValueError:  # NaN cannot be written as JSON: the file keeps it as text
-            pass
-    return meta
+FUZZ = _script("fuzz_checkpoints")
+FAST = settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
 
 
-def check_mutation(folder: Path, meta: dict, reference: np.ndarray, probe: np.ndarray) -> str:
-    """Load a mutated checkpoint: a CheckpointError/ValueError/TypeError with a message, or
-    the very same codes. Returns what happened."""
-    (folder / CONFIG_FILE).write_text(json.dumps(meta))
-    try:
-        model = load_model(folder)
-    except (CheckpointError, ValueError, TypeError) as error:
-        assert str(error), "an error without a message"
-        return "refused"
-    assert np.array_equal(model.encode(probe), reference), f"silent change: {meta}"
-    return "same codes"
-
-
-@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
-@given(_mutations())
+@FAST
+@given(FUZZ.MUTATIONS)
 def test_fuzzed_config_mutations_are_refused_or_harmless(grid_checkpoint, probe, mutation):
-    reference = load_model(grid_checkpoint).encode(probe)
     meta = json.loads((grid_checkpoint / CONFIG_FILE).read_text())
-    with tempfile.TemporaryDirectory() as scratch:
-        folder = copy_checkpoint(grid_checkpoint, Path(scratch) / "enc")
-        check_mutation(folder, mutate(meta, *mutation), reference, probe)
+    FUZZ.load_mutated(grid_checkpoint, FUZZ.mutate(meta, *mutation), probe)
+
+
+@settings(FAST, max_examples=25)
+@given(FUZZ.ENV_CASES)
+def test_fuzzed_env_kwargs_are_refused_or_work(case):
+    FUZZ.make_fuzzed_env(*case)
 
 
 # ------------------------------------------------------------ 8. run-time inputs

@@ -213,7 +213,14 @@ def test_checkpoint_errors(tmp_path, trained):
     with pytest.raises(CheckpointError, match="changed after saving"):
         load_model(tmp_path / "enc")
     config_path.write_text(json.dumps({**meta, "model_sha256": model_digest(meta["model"])}))
-    with pytest.raises(CheckpointError, match="do not fit"):
+    with pytest.raises(CheckpointError, match="differs from the one saved inside"):
+        load_model(tmp_path / "enc")
+    legacy = {k: v for k, v in meta.items() if not k.endswith("sha256")}
+    config_path.write_text(json.dumps({**legacy, "format": 2}))  # no digests to check
+    with (
+        pytest.warns(UserWarning, match="without digests"),
+        pytest.raises(CheckpointError, match="do not fit"),
+    ):
         load_model(tmp_path / "enc")
     config_path.write_text(json.dumps(meta)[:-5])
     with pytest.raises(CheckpointError, match="not valid JSON"):
@@ -221,7 +228,7 @@ def test_checkpoint_errors(tmp_path, trained):
     (tmp_path / "enc" / "weights.safetensors").write_bytes(b"garbage")
     meta["model"]["bottleneck"]["latent_dim"] = trained.model.config.bottleneck.latent_dim
     config_path.write_text(json.dumps(meta))
-    with pytest.raises(CheckpointError, match="not the file config.json was saved with"):
+    with pytest.raises(CheckpointError, match=r"not the file config\.json was saved with"):
         load_model(tmp_path / "enc")
     weights_sha = hashlib.sha256(b"garbage").hexdigest()
     config_path.write_text(json.dumps({**meta, "weights_sha256": weights_sha}))

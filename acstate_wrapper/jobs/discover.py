@@ -232,6 +232,8 @@ def _write_outputs_to(
             "env_id": report.env_id,
             "env_kwargs": report.env_kwargs,
             "objective": report.objective,
+            "samples": report.samples,
+            "seed": report.seed,
         },
     )
     (out / "metrics.json").write_text(json.dumps(report.as_dict(), indent=2))
