@@ -33,11 +33,12 @@ import ctypes
 import ctypes.util
 import errno
 import fnmatch
+import functools
 import os
 import shutil
 import sys
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 RUN_OUTPUTS = ("encoder", "*.json", "*.md", "*.png")
@@ -219,3 +220,36 @@ def _fsync_tree(folder: Path) -> None:
         for name in files:
             with open(os.path.join(root, name), "rb") as handle:
                 os.fsync(handle.fileno())
+
+
+Writer = Callable[..., None]
+
+
+def writes_folder(owned: Sequence[str] = ("*",)) -> Callable[[Writer], Writer]:
+    """Decorate a writer ``write(out, ...)`` so that it writes ``out`` atomically.
+
+    The decorated function receives the staging folder as ``out``; when it returns, the
+    folder is swapped into place (see :func:`atomic_folder`); when it raises, the
+    previous ``out`` is left as it was.
+
+    Example:
+        >>> import tempfile
+        >>> from pathlib import Path
+        >>> @writes_folder(owned=("*.txt",))
+        ... def write(out: Path, text: str) -> None:
+        ...     _ = (out / "a.txt").write_text(text)
+        >>> target = Path(tempfile.mkdtemp()) / "run"
+        >>> write(target, "hello")
+        >>> (target / "a.txt").read_text()
+        'hello'
+    """
+
+    def decorate(write: Writer) -> Writer:
+        @functools.wraps(write)
+        def atomic_write(out: str | os.PathLike[str], *args, **kwargs) -> None:
+            with atomic_folder(out, owned) as staged:
+                write(staged, *args, **kwargs)
+
+        return atomic_write
+
+    return decorate

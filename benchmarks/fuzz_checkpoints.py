@@ -96,23 +96,34 @@ def mutate(meta: dict[str, Any], path: str, value: Any, resign: bool) -> dict[st
     return meta
 
 
-def make_checkpoint(folder: Path) -> tuple[Path, np.ndarray]:
-    """A small encoder for the NineMaze grid (codebook initialised) and a probe batch."""
-    env = gym.make("ExoEnvs/NineMaze-v0", obs_type="grid", num_exo=1)
+def random_observations(env: gym.Env, n: int, seed: int = 0) -> np.ndarray:
+    """``n`` observations of a seeded uniformly random walk."""
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    return np.stack([env.step(env.action_space.sample())[0] for _ in range(n)])
+
+
+def untrained_model(env: gym.Env, seed: int = 0, n_codes: int = 16) -> ACStateModel:
+    """A random-weight encoder for ``env`` with an initialised codebook (in milliseconds)."""
     space = env.observation_space
     config = ModelConfig(
-        obs_shape=tuple(space.shape), obs_dtype=str(space.dtype), obs_low=0.0, obs_high=2.0,
-        n_actions=int(env.action_space.n), max_k=4, bottleneck=BottleneckConfig(n_codes=16),
+        obs_shape=tuple(space.shape), obs_dtype=str(space.dtype),
+        obs_low=float(np.min(space.low)), obs_high=float(np.max(space.high)),
+        n_actions=int(env.action_space.n), max_k=4, bottleneck=BottleneckConfig(n_codes=n_codes),
     )  # fmt: skip
-    torch.manual_seed(0)
+    torch.manual_seed(seed)
     model = ACStateModel(config).eval()
-    env.reset(seed=0)
-    env.action_space.seed(0)
-    probe = np.stack([env.step(env.action_space.sample())[0] for _ in range(200)])
     with torch.no_grad():
-        model.quantizer.initialise(model.features(torch.as_tensor(probe[:32])))
-    save_model(model, folder, extra={"env_id": "ExoEnvs/NineMaze-v0"})
-    return folder, probe
+        sample = random_observations(env, 2 * n_codes, seed)
+        model.quantizer.initialise(model.features(torch.as_tensor(sample)))
+    return model
+
+
+def make_checkpoint(folder: Path) -> tuple[Path, np.ndarray]:
+    """A small encoder for the NineMaze grid and a probe batch of 200 observations."""
+    env = gym.make("ExoEnvs/NineMaze-v0", obs_type="grid", num_exo=1)
+    save_model(untrained_model(env), folder, extra={"env_id": "ExoEnvs/NineMaze-v0"})
+    return folder, random_observations(env, 200, seed=3)
 
 
 def load_mutated(source: Path, meta: dict[str, Any], probe: np.ndarray) -> str:

@@ -33,7 +33,8 @@ from acstate_wrapper.checkpoint import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--samples", "300", "--eval-samples", "100", "--steps", "60", "--max-k", "3",
-        "--n-codes", "16", "--env-kwargs", '{"obs_type": "grid", "num_exo": 1}', "--quiet"]  # fmt: skip
+        "--n-codes", "16", "--env-kwargs", '{"obs_type": "grid", "num_exo": 1}',
+        "--quiet"]  # fmt: skip
 
 
 def command(out: Path, seed: int) -> list[str]:
@@ -53,7 +54,7 @@ def state_of(out: Path) -> tuple[str, int | None]:
         load_model(out / "encoder")
         extra = json.loads((out / "encoder" / "config.json").read_text())["extra"]
         metrics = json.loads((out / "metrics.json").read_text())
-    except Exception as error:  # noqa: BLE001  (any failure to read is a finding)
+    except Exception as error:
         return f"unreadable: {type(error).__name__}: {error}", None
     if extra.get("seed") != metrics.get("seed"):
         return (

@@ -4,7 +4,8 @@ Steps ``ACStateObservation(DistractorArm-v0)`` (256x256x3 images whose moving di
 make nearly every observation new, so the memo never hits) with uniformly random actions,
 and reads the process's resident memory (``VmRSS``) after a warm-up and at the end; then
 the same for an SB3 ``SubprocVecEnv`` of 4 wrapped envs (the RSS of the 4 workers summed).
-The encoder is untrained but full-sized, so it costs what a trained one costs.
+The encoder is untrained but full-sized (``wrapper_overhead.encoder_for``), so it costs
+what a trained one costs.
 
 Target (issue 17): growth under the memo's bound (256 MiB by default) plus 100 MB, per
 process. On main before the fix, one wrapper grew by 806 MB in 5,000 steps.
@@ -26,12 +27,11 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch
+from wrapper_overhead import encoder_for
 
 import exo_envs  # noqa: F401  (registers the envs)
-from acstate_wrapper.checkpoint import save_model
 from acstate_wrapper.integrations.gym_wrappers import ACStateObservation
 from acstate_wrapper.nn.code_memo import DEFAULT_MAX_BYTES
-from acstate_wrapper.nn.model import ACStateModel, ModelConfig
 
 ENV_ID = "ExoEnvs/DistractorArm-v0"
 MB = 1e6
@@ -43,28 +43,6 @@ def rss(pid: int | str = "self") -> float:
         if line.startswith("VmRSS:"):
             return float(line.split()[1]) * 1024
     raise RuntimeError("no VmRSS")
-
-
-def checkpoint(folder: Path) -> Path:
-    """A full-sized untrained encoder for the arm's images, codebook initialised."""
-    env = gym.make(ENV_ID)
-    space = env.observation_space
-    config = ModelConfig(
-        obs_shape=tuple(space.shape),
-        obs_dtype=str(space.dtype),
-        obs_low=0.0,
-        obs_high=255.0,
-        n_actions=int(env.action_space.n),
-        max_k=8,
-    )
-    torch.manual_seed(0)
-    model = ACStateModel(config).eval()
-    env.reset(seed=0)
-    sample = np.stack([env.step(env.action_space.sample())[0] for _ in range(256)])
-    with torch.no_grad():
-        model.quantizer.initialise(model.features(torch.as_tensor(sample)))
-    save_model(model, folder)
-    return folder
 
 
 def wrapped_env(encoder: str) -> gym.Env:
@@ -136,7 +114,7 @@ def main() -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as scratch:
-        encoder = checkpoint(Path(scratch) / "encoder")
+        encoder = Path(encoder_for(gym.make(ENV_ID), str(Path(scratch) / "encoder")))
         result = {
             "env_id": ENV_ID,
             "memo_bound_mb": DEFAULT_MAX_BYTES / MB,

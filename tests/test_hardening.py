@@ -16,7 +16,6 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 from gymnasium import spaces
 from hypothesis import HealthCheck, given, settings
 
@@ -33,54 +32,42 @@ from acstate_wrapper.checkpoint import (
 from acstate_wrapper.integrations.gym_wrappers import ACStateObservation
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.nn.code_memo import DEFAULT_MAX_BYTES, CodeMemo
-from acstate_wrapper.nn.model import ACStateModel, ModelConfig
 from acstate_wrapper.run_folder import RUN_OUTPUTS, atomic_folder, check_writable
 from acstate_wrapper.training.trainer import TrainConfig
 
 GRID_KWARGS = {"obs_type": "grid", "num_exo": 1}
 
 
+def _script(name: str):
+    """A benchmark script as a module (its fuzz strategies are shared with the long run)."""
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"benchmark_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+FUZZ = _script("fuzz_checkpoints")
+random_observations, untrained_model = FUZZ.random_observations, FUZZ.untrained_model
+
+
 def grid_env() -> gym.Env:
     return gym.make("ExoEnvs/NineMaze-v0", **GRID_KWARGS)
 
 
-def random_observations(env: gym.Env, n: int, seed: int = 0) -> np.ndarray:
-    env.reset(seed=seed)
-    env.action_space.seed(seed)
-    return np.stack([env.step(env.action_space.sample())[0] for _ in range(n)])
-
-
-def untrained_model(env: gym.Env, seed: int = 0, n_codes: int = 16) -> ACStateModel:
-    """A random-weight encoder with an initialised codebook: codes in a fraction of a second."""
-    space = env.observation_space
-    config = ModelConfig(
-        obs_shape=tuple(space.shape),
-        obs_dtype=str(space.dtype),
-        obs_low=float(np.min(space.low)),
-        obs_high=float(np.max(space.high)),
-        n_actions=int(env.action_space.n),
-        max_k=4,
-        bottleneck=BottleneckConfig(n_codes=n_codes),
-    )
-    torch.manual_seed(seed)
-    model = ACStateModel(config).eval()
-    with torch.no_grad():
-        model.quantizer.initialise(
-            model.features(torch.as_tensor(random_observations(env, 2 * n_codes, seed)))
-        )
-    return model
+@pytest.fixture(scope="module")
+def checkpoint_and_probe(tmp_path_factory) -> tuple[Path, np.ndarray]:
+    return FUZZ.make_checkpoint(tmp_path_factory.mktemp("grid") / "encoder")
 
 
 @pytest.fixture(scope="module")
-def grid_checkpoint(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("grid") / "encoder"
-    save_model(untrained_model(grid_env()), folder, extra={"env_id": "ExoEnvs/NineMaze-v0"})
-    return folder
+def grid_checkpoint(checkpoint_and_probe) -> Path:
+    return checkpoint_and_probe[0]
 
 
 @pytest.fixture(scope="module")
-def probe() -> np.ndarray:
-    return random_observations(grid_env(), 200, seed=3)
+def probe(checkpoint_and_probe) -> np.ndarray:
+    return checkpoint_and_probe[1]
 
 
 def copy_checkpoint(source: Path, target: Path) -> Path:
@@ -207,6 +194,28 @@ def test_atomic_folder_refuses_to_replace_foreign_files(tmp_path):
     with pytest.raises(ValueError, match=r"notes\.txt"), atomic_folder(tmp_path, RUN_OUTPUTS):
         pass
     assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
+def test_fallback_swap_and_recovery_after_a_crash_between_renames(tmp_path, monkeypatch):
+    import acstate_wrapper.run_folder as run_folder
+
+    target = tmp_path / "run"
+    with atomic_folder(target) as staged:
+        (staged / "a.json").write_text("old")
+    monkeypatch.setattr(run_folder, "_exchange", lambda a, b: False)  # no renameat2
+    with atomic_folder(target) as staged:
+        (staged / "a.json").write_text("new")
+    assert (target / "a.json").read_text() == "new"
+    assert (target.stat().st_mode & 0o777) == 0o777 & ~run_folder._umask()
+    # a crash after the first rename of the fallback: only the old sibling is left
+    aside = tmp_path / f".run{run_folder.OLD_TAG}123"
+    target.rename(aside)
+    run_folder.recover(target)
+    assert (target / "a.json").read_text() == "new" and not aside.exists()
+    dead = tmp_path / f".run{run_folder.STAGING_TAG}999999999-x"  # a killed writer's folder
+    dead.mkdir()
+    run_folder.recover(target)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
 
 
 # ------------------------------------------------------------ 4. planning starts
@@ -418,16 +427,6 @@ def test_malformed_config_files_raise_checkpoint_error(tmp_path, grid_checkpoint
         load_model(folder)
 
 
-def _script(name: str):
-    """A benchmark script as a module (its fuzz strategies are shared with the long run)."""
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(f"benchmark_{name}", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-FUZZ = _script("fuzz_checkpoints")
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
 
 

@@ -27,7 +27,7 @@ from acstate_wrapper.metrics import (
     evaluate_codes,
 )
 from acstate_wrapper.nn.model import ACStateModel
-from acstate_wrapper.run_folder import RUN_OUTPUTS, atomic_folder
+from acstate_wrapper.run_folder import RUN_OUTPUTS, writes_folder
 from acstate_wrapper.training.objectives import get_objective
 from acstate_wrapper.training.trainer import TrainConfig, train
 
@@ -196,6 +196,7 @@ def discover(
     return result.model, report
 
 
+@writes_folder(owned=RUN_OUTPUTS)
 def write_outputs(
     out: Path,
     model: ACStateModel,
@@ -207,24 +208,7 @@ def write_outputs(
     test_codes: np.ndarray,
 ) -> None:
     """Encoder folder, metrics.json, report.md and PNG plots under ``out``, written
-    atomically: staged beside ``out`` and swapped into place (a rerun replaces the whole
-    previous folder at once; see :mod:`acstate_wrapper.run_folder`)."""
-    with atomic_folder(out, owned=RUN_OUTPUTS) as staged:
-        _write_outputs_to(
-            staged, model, report, env, train_traj, test_traj, train_codes, test_codes
-        )
-
-
-def _write_outputs_to(
-    out: Path,
-    model: ACStateModel,
-    report: DiscoveryReport,
-    env: gym.Env,
-    train_traj: Trajectory,
-    test_traj: Trajectory,
-    train_codes: np.ndarray,
-    test_codes: np.ndarray,
-) -> None:
+    atomically (staged beside ``out``, then swapped in whole: see ``writes_folder``)."""
     save_model(
         model,
         out / "encoder",

@@ -49,6 +49,7 @@ from acstate_wrapper.nn.code_memo import CodeMemo
 from acstate_wrapper.nn.model import ACStateModel
 from acstate_wrapper.planning.latent_mdp import LatentMDP
 from acstate_wrapper.planning.planner import Planner, sample_goal
+from acstate_wrapper.run_folder import RUN_OUTPUTS, writes_folder
 from acstate_wrapper.training.trainer import MemorisationWarning, TrainConfig, train
 
 POLICIES = ("planner", "random")
@@ -602,21 +603,8 @@ def run_exploration(
     return report, planning
 
 
+@writes_folder(owned=RUN_OUTPUTS)  # staged, then swapped in whole
 def _write_outputs(
-    out: Path,
-    env: gym.Env,
-    model: ACStateModel,
-    report: ExploreReport,
-    planning: PlanningResult | None,
-    walk: Trajectory,
-) -> None:
-    from acstate_wrapper.run_folder import RUN_OUTPUTS, atomic_folder
-
-    with atomic_folder(out, owned=RUN_OUTPUTS) as staged:  # the whole folder at once
-        _write_outputs_to(staged, env, model, report, planning, walk)
-
-
-def _write_outputs_to(
     out: Path,
     env: gym.Env,
     model: ACStateModel,
