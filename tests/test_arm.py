@@ -285,9 +285,9 @@ def test_missing_video_is_a_clear_error(tmp_path):
 @pytest.mark.parametrize(
     ("kwargs", "error", "match"),
     [
-        ({"image_size": 0}, ValueError, "image_size must be >= 32"),
-        ({"image_size": -64}, ValueError, "image_size must be >= 32"),
-        ({"image_size": 16}, ValueError, "image_size must be >= 32"),
+        ({"image_size": 0}, ValueError, r"image_size must be in \[32, 1024\]"),
+        ({"image_size": -64}, ValueError, r"image_size must be in \[32, 1024\]"),
+        ({"image_size": 16}, ValueError, r"image_size must be in \[32, 1024\]"),
         ({"image_size": 64.0}, TypeError, "image_size must be an int"),
         ({"camera": "side"}, ValueError, r"camera must be one of \('front', 'top', 'both'\)"),
         ({"distractors": ["tv", "disco"]}, ValueError, r"unknown distractor\(s\) \['disco'\]"),

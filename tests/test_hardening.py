@@ -345,6 +345,31 @@ def test_train_config_refuses_settings_that_cannot_train(field, value):
         TrainConfig(**{field: value})
 
 
+@pytest.mark.parametrize(
+    "field, value",
+    [("planner_samples", 0), ("max_refit_every", 10), ("min_prob", 1.5), ("seed", -2),
+     ("train", {"steps": 10})],
+)  # fmt: skip
+def test_explore_config_refuses_impossible_settings(field, value):
+    from acstate_wrapper.jobs.explore import ExploreConfig
+
+    with pytest.raises((ValueError, TypeError), match=field):
+        ExploreConfig(**{field: value})
+
+
+@pytest.mark.parametrize(
+    "env_id, kwargs, match",
+    [("ExoEnvs/DistractorArm-v0", {"image_size": 69613}, r"image_size must be in \[32, 1024\]"),
+     ("ExoEnvs/HouseNav-v0", {"view_size": 10**6}, r"view_size must be in \[8, 1024\]")],
+)  # fmt: skip
+def test_image_sizes_are_bounded(env_id, kwargs, match):
+    """Found by benchmarks/fuzz_checkpoints.py: image_size=69613 hung for minutes."""
+    start = time.perf_counter()
+    with pytest.raises(ValueError, match=match):
+        gym.make(env_id, **kwargs)
+    assert time.perf_counter() - start < 2
+
+
 def test_huge_num_exo_fails_fast():
     start = time.perf_counter()
     with pytest.raises(ValueError, match=r"num_exo must be in \[0, 1024\]"):

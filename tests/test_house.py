@@ -213,7 +213,7 @@ def test_default_stack_layout_passes_the_checkers():
         ({"num_rooms": 27}, ValueError, "num_rooms must be in"),
         ({"num_rooms": 2.5}, TypeError, "num_rooms must be an int"),
         ({"house_seed": "x"}, TypeError, "house_seed must be an int"),
-        ({"view_size": 4}, ValueError, "view_size must be >= 8"),
+        ({"view_size": 4}, ValueError, r"view_size must be in \[8, 1024\]"),
         ({"view_size": 32.0}, TypeError, "view_size must be an int"),
         ({"obs_layout": "grid"}, ValueError, r"obs_layout must be one of \('stack', 'tiled'\)"),
         ({"elevation_stay_prob": 1.5}, ValueError, "elevation_stay_prob must be a probability"),

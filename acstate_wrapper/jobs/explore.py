@@ -109,6 +109,14 @@ class ExploreConfig:
             )
         if self.eval_samples < 0:
             raise ValueError(f"eval_samples must be >= 0, got {self.eval_samples}")
+        from exo_envs.validation import check_float, check_int
+
+        check_int(self.max_refit_every, "max_refit_every", low=self.refit_every)
+        check_int(self.planner_samples, "planner_samples", low=1)
+        check_int(self.seed, "seed", low=0)
+        check_float(self.min_prob, "min_prob", 0.0, 1.0)
+        if not isinstance(self.train, TrainConfig):
+            raise TypeError(f"train must be a TrainConfig, got {type(self.train).__name__}")
 
 
 class GoalSeeker:

@@ -22,6 +22,7 @@ from exo_envs.validation import check_int
 
 GRID_SIDE = 3
 NUM_CELLS = GRID_SIDE * GRID_SIDE
+MAX_IMAGE_SIZE = 1024
 ACTION_NAMES = ("forward", "reverse", "left", "right", "stay")
 FORWARD, REVERSE, LEFT, RIGHT, STAY = range(len(ACTION_NAMES))
 MOVES = ((1, 0), (-1, 0), (0, -1), (0, 1), (0, 0))
@@ -172,10 +173,10 @@ class DistractorArmEnv(ExoBMDPEnv[np.ndarray]):
         size = config.image_size
         if isinstance(size, bool) or not isinstance(size, (int, np.integer)):
             raise TypeError(f"image_size must be an int, got {size!r}")
-        if size < MIN_IMAGE_SIZE:
+        if not MIN_IMAGE_SIZE <= size <= MAX_IMAGE_SIZE:
             raise ValueError(
-                f"image_size must be >= {MIN_IMAGE_SIZE} (smaller images cannot show the "
-                f"arm's pose), got {size}"
+                f"image_size must be in [{MIN_IMAGE_SIZE}, {MAX_IMAGE_SIZE}] (smaller images "
+                f"cannot show the arm's pose; larger ones take gigabytes), got {size}"
             )
         if config.camera not in CAMERAS:
             raise ValueError(f"camera must be one of {CAMERAS}, got {config.camera!r}")

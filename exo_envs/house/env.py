@@ -37,6 +37,7 @@ ELEVATIONS_DEG = (-30.0, 0.0, 30.0)
 NUM_ELEVATIONS = len(ELEVATIONS_DEG)
 OBS_LAYOUTS = ("stack", "tiled")
 MIN_VIEW_SIZE = 8
+MAX_VIEW_SIZE = 1024
 CACHE_LIMIT_BYTES = 256 << 20
 """Above this many bytes of panoramas, render each step instead of caching them all."""
 TEXTURE_SIZE = 16
@@ -196,10 +197,10 @@ class HouseNavEnv(ExoBMDPEnv[np.ndarray]):
         size = config.view_size
         if isinstance(size, bool) or not isinstance(size, (int, np.integer)):
             raise TypeError(f"view_size must be an int (pixels per side), got {size!r}")
-        if size < MIN_VIEW_SIZE:
+        if not MIN_VIEW_SIZE <= size <= MAX_VIEW_SIZE:
             raise ValueError(
-                f"view_size must be >= {MIN_VIEW_SIZE} pixels, got {size}: "
-                "smaller views cannot show the rooms apart"
+                f"view_size must be in [{MIN_VIEW_SIZE}, {MAX_VIEW_SIZE}] pixels, got {size}: "
+                "smaller views cannot show the rooms apart, larger ones take gigabytes"
             )
         stay = config.elevation_stay_prob
         if isinstance(stay, bool) or not isinstance(stay, (int, float)) or not 0 <= stay <= 1:
