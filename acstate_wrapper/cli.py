@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import re
 from collections.abc import Callable, Sequence
@@ -162,13 +163,11 @@ def _check_memory(env_id: str, kwargs: dict[str, Any], samples: int) -> None:
     env = make_env(env_id, kwargs)
     space = env.observation_space
     env.close()
-    shape = getattr(space, "shape", None) or ()
-    need = samples * int((getattr(space, "dtype", None) and space.dtype.itemsize) or 8)
-    for size in shape:
-        need *= int(size)
-    try:
-        available = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
+    shape = tuple(space.shape or ())
+    itemsize = space.dtype.itemsize if space.dtype is not None else 8
+    need = samples * itemsize * math.prod(shape)
+    available = _available_memory()
+    if available is None:
         return
     if need > available:
         raise ValueError(
@@ -176,6 +175,20 @@ def _check_memory(env_id: str, kwargs: dict[str, Any], samples: int) -> None:
             f"{need / 2**30:.1f} GiB, more than the {available / 2**30:.1f} GiB of free memory; "
             "pass fewer --samples or a smaller observation (e.g. obs_type grid)"
         )
+
+
+def _available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux ``MemAvailable``), or None."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
 
 
 def _train_config(args: argparse.Namespace):

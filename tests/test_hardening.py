@@ -260,6 +260,13 @@ def test_discover_checks_its_output_folder_first(tmp_path, monkeypatch):
         cli.main(["discover", "--out", str(tmp_path), "--samples", "50", "--quiet"])
 
 
+def test_discover_refuses_samples_that_cannot_fit_in_memory(tmp_path, monkeypatch):
+    _no_work(monkeypatch)
+    argv = ["discover", "ExoEnvs/DistractorArm-v0", "--samples", "10000000", "--quiet"]
+    with pytest.raises(SystemExit, match=r"GiB, more than the .* GiB of free memory"):
+        cli.main([*argv, "--out", str(tmp_path / "run")])
+
+
 @pytest.mark.skipif(os.geteuid() == 0, reason="root may write read-only folders")
 def test_discover_refuses_a_read_only_folder(tmp_path, monkeypatch):
     _no_work(monkeypatch)
