@@ -28,9 +28,11 @@ DEFAULT_MAX_BYTES = 256 * 2**20
 DIGEST_ABOVE = 64
 """Keys longer than this many bytes are replaced by a 16-byte BLAKE2b digest."""
 
-_ENTRY_OVERHEAD = sys.getsizeof(b"") + 2 * 8 + 3 * 8
-"""Bytes per entry besides the key's content: the bytes object, the dict slot (hash, key,
-value pointers, with spare capacity) and the cached small int."""
+_ENTRY_OVERHEAD = sys.getsizeof(b"") + sys.getsizeof(1 << 20) + 48
+"""Bytes per entry besides the key's content: the bytes object's header, the code's int
+object (ints above 256 are not shared) and the dict's slot and index with its spare
+capacity; measured with tracemalloc, a million 16-byte keys took 123 bytes each (this
+estimate: 125)."""
 
 
 class CodeMemo:
