@@ -367,7 +367,8 @@ def test_explore_config_refuses_impossible_settings(field, value):
 @pytest.mark.parametrize(
     "env_id, kwargs, match",
     [("ExoEnvs/DistractorArm-v0", {"image_size": 69613}, r"image_size must be in \[32, 1024\]"),
-     ("ExoEnvs/HouseNav-v0", {"view_size": 10**6}, r"view_size must be in \[8, 1024\]")],
+     ("ExoEnvs/HouseNav-v0", {"view_size": 10**6}, r"view_size must be in \[8, 1024\]"),
+     ("ExoEnvs/NineMaze-v0", {"tile_size": 1000, "num_exo": 1000}, "MiB frames")],
 )  # fmt: skip
 def test_image_sizes_are_bounded(env_id, kwargs, match):
     """Found by benchmarks/fuzz_checkpoints.py: image_size=69613 hung for minutes."""

@@ -26,6 +26,8 @@ OBS_TYPES = ("pixels", "grid")
 EXO_BLOCK = 1024
 MAX_NUM_EXO = 1024
 """The most exogenous mazes (and reset actions) an env accepts."""
+MAX_FRAME_BYTES = 64 << 20
+"""The largest pixel observation (64 MiB: 1,024 mazes of 80-pixel tiles take 19 MiB)."""
 
 LayoutSpec = str | Sequence[str] | MazeLayout
 
@@ -176,6 +178,13 @@ class MultiMazeEnv(ExoBMDPEnv[np.ndarray]):
         check_int(config.num_exo, "num_exo", 0, MAX_NUM_EXO)
         check_int(config.num_reset_actions, "num_reset_actions", 0, MAX_NUM_EXO)
         check_int(config.tile_size, "tile_size", 1, 1024)
+        frame = 3 * config.tile_size**2 * (1 + config.num_exo)
+        if config.obs_type == "pixels" and frame > MAX_FRAME_BYTES:
+            raise ValueError(
+                f"tile_size={config.tile_size} with num_exo={config.num_exo} makes "
+                f"{frame / 2**20:.0f} MiB frames, more than {MAX_FRAME_BYTES >> 20} MiB; use a "
+                "smaller tile_size, fewer mazes, or obs_type='grid'"
+            )
 
     def _cell_state(self, cell: tuple[int, int] | None, name: str) -> int:
         assert cell is not None
