@@ -7,7 +7,7 @@
 * **Env kwargs**: ``gym.make(id, **kwargs)`` for every registered id with random values for
   its constructor arguments. Every call must raise ``ValueError``/``TypeError`` with a
   message, or make an env whose ``reset`` and ``step`` return observations in its space.
-  A case that takes more than ``--slow`` seconds counts as a failure (a hang).
+  A case that takes more than ``--slow`` seconds of CPU time counts as a failure (a hang).
 
 Any other exception (``IndexError``, ``KeyError``, ``AttributeError``, ...), a silent
 change of codes or a hang is a failure; the script prints each failure and writes the
@@ -174,16 +174,19 @@ class Slow(Exception):
 
 @contextlib.contextmanager
 def time_limit(seconds: float):
-    def alarm(*_: Any) -> None:
-        raise Slow(f"no answer within {seconds} s")
+    """Raise :class:`Slow` after ``seconds`` of this process's CPU time (not wall-clock
+    time, which other jobs on a shared machine stretch many times over)."""
 
-    previous = signal.signal(signal.SIGALRM, alarm)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
+    def alarm(*_: Any) -> None:
+        raise Slow(f"no answer within {seconds} s of CPU time")
+
+    previous = signal.signal(signal.SIGPROF, alarm)
+    signal.setitimer(signal.ITIMER_PROF, seconds)
     try:
         yield
     finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, previous)
+        signal.setitimer(signal.ITIMER_PROF, 0)
+        signal.signal(signal.SIGPROF, previous)
 
 
 def make_fuzzed_env(env_id: str, kwargs: dict[str, Any]) -> str:
@@ -244,7 +247,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--examples", type=int, default=2000, help="checkpoint mutations")
     parser.add_argument("--env-examples", type=int, default=1000, help="env kwargs cases")
-    parser.add_argument("--slow", type=float, default=20.0, help="seconds before a case is a hang")
+    parser.add_argument("--slow", type=float, default=20.0, help="CPU seconds before a case is a hang")
     parser.add_argument("--quick", action="store_true", help="50 + 30 examples")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/fuzz.json"))
     args = parser.parse_args()

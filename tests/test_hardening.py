@@ -375,14 +375,14 @@ def test_image_sizes_are_bounded(env_id, kwargs, match):
     start = time.perf_counter()
     with pytest.raises(ValueError, match=match):
         gym.make(env_id, **kwargs)
-    assert time.perf_counter() - start < 2
+    assert time.perf_counter() - start < 5
 
 
 def test_huge_num_exo_fails_fast():
     start = time.perf_counter()
     with pytest.raises(ValueError, match=r"num_exo must be in \[0, 1024\]"):
         gym.make("ExoEnvs/NineMaze-v0", num_exo=10**9)
-    assert time.perf_counter() - start < 1
+    assert time.perf_counter() - start < 5  # main: no answer in minutes
 
 
 # ------------------------------------------------------------ 7. JSON fields
