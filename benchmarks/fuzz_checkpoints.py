@@ -247,7 +247,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--examples", type=int, default=2000, help="checkpoint mutations")
     parser.add_argument("--env-examples", type=int, default=1000, help="env kwargs cases")
-    parser.add_argument("--slow", type=float, default=20.0, help="CPU seconds before a case is a hang")
+    parser.add_argument("--slow", type=float, default=20.0, help="CPU seconds: a hang")
     parser.add_argument("--quick", action="store_true", help="50 + 30 examples")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/fuzz.json"))
     args = parser.parse_args()
