@@ -28,6 +28,7 @@ import gymnasium as gym
 import numpy as np
 
 from exo_envs.grid import reachable_states
+from exo_envs.validation import check_int
 from exo_envs.viewer import HumanViewer
 
 ObsType = TypeVar("ObsType")
@@ -108,6 +109,37 @@ class ExoBMDPEnv(gym.Env[ObsType, np.int64], Generic[ObsType]):
         """Sorted ids of the endogenous states reachable from :attr:`endo_start_state`."""
         table = self.endo_transition_table()
         return reachable_states(table, self.endo_start_state).tolist()
+
+    # ------------------------------------------------------------ episodes
+    def _draw_endo_start(
+        self,
+        options: dict[str, Any] | None,
+        start: int | None,
+        goal: int | None,
+        drawn: int | None = None,
+    ) -> int:
+        """The controlled state an episode starts in, the same rule in every env:
+        ``options["endo_state"]`` (checked; an evaluation aid for planning trials), else
+        the fixed ``start``, else uniform over the states other than ``goal``, else
+        uniform (``drawn``: a uniform draw the env has made already)."""
+        n = self.num_endo_states
+        if options and "endo_state" in options:
+            return check_int(options["endo_state"], "options['endo_state']", 0, n - 1)
+        if start is not None:
+            return int(start)
+        if goal is not None:
+            return int(self.np_random.choice(np.delete(np.arange(n), goal)))
+        return int(self.np_random.integers(n)) if drawn is None else int(drawn)
+
+    @staticmethod
+    def _goal_outcome(state: int, goal: int | None, info: dict[str, Any]) -> tuple[float, bool]:
+        """Reward and termination of the goal task: 1 and terminated on reaching ``goal``
+        (with ``info["is_success"]``); without a goal, 0 and never terminated."""
+        if goal is None:
+            return 0.0, False
+        reached = bool(state == goal)
+        info["is_success"] = reached
+        return float(reached), reached
 
     # ------------------------------------------------------------ actions
     def _check_action(self, action: Any) -> int:

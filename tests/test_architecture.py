@@ -30,6 +30,7 @@ LAYERS: list[tuple[str, int, str]] = [
     ("exo_envs.noise.gallery", 6, "exo_envs.noise.gallery"),
     ("acstate_wrapper.data", 10, "acstate_wrapper.foundation"),
     ("acstate_wrapper.minari_io", 10, "acstate_wrapper.foundation"),
+    ("acstate_wrapper.run_folder", 10, "acstate_wrapper.foundation"),
     ("acstate_wrapper.metrics", 10, "acstate_wrapper.foundation"),
     ("acstate_wrapper.ground_truth", 10, "acstate_wrapper.foundation"),
     ("acstate_wrapper.nn", 11, "acstate_wrapper.nn"),
@@ -168,3 +169,12 @@ def test_unknown_attribute_is_an_attribute_error():
         acstate_wrapper.Nope  # noqa: B018
     with pytest.raises(AttributeError, match="no attribute 'Nope'"):
         exo_envs.Nope  # noqa: B018
+
+
+def test_cli_play_and_dataset_options_parse():
+    from acstate_wrapper.cli import build_parser
+
+    args = build_parser().parse_args(["play", "ExoEnvs/NineMaze-v0", "--fps", "5"])
+    assert (args.env_id, args.fps, args.run.__name__) == ("ExoEnvs/NineMaze-v0", 5, "play")
+    args = build_parser().parse_args(["discover", "--dataset", "exo/ninemaze/random-v0"])
+    assert args.dataset == "exo/ninemaze/random-v0"

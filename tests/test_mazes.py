@@ -107,9 +107,9 @@ def test_reset_option_places_the_agent_and_rejects_bad_states():
         assert obs[row, col] == 2
     _, info = env.reset(seed=1)
     assert info["endo_state"] == unwrapped.endo_start_state  # the option does not stick
-    with pytest.raises(ValueError, match="out of range"):
+    with pytest.raises(ValueError, match=r"options\['endo_state'\] must be in \[0, 67\]"):
         env.reset(options={"endo_state": 68})
-    with pytest.raises(TypeError, match="int state id"):
+    with pytest.raises(TypeError, match="must be an integer"):
         env.reset(options={"endo_state": (1, 1)})
 
 
@@ -192,8 +192,8 @@ def test_random_start_avoids_the_goal():
     ("kwargs", "error", "match"),
     [
         ({"obs_type": "rgb"}, ValueError, "obs_type must be one of"),
-        ({"num_exo": -1}, ValueError, "num_exo must be >= 0"),
-        ({"num_exo": 1.5}, TypeError, "num_exo must be an int"),
+        ({"num_exo": -1}, ValueError, r"num_exo must be in \[0, 1024\]"),
+        ({"num_exo": 1.5}, TypeError, "num_exo must be an integer"),
         ({"goal": (0, 5)}, ValueError, r"goal=\(0, 5\).*not a free cell"),
         ({"start": (20, 20)}, ValueError, "start=.*not a free cell"),
         ({"layout": "spiral"}, ValueError, "unknown layout 'spiral'"),

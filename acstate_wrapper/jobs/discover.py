@@ -29,6 +29,7 @@ from acstate_wrapper.metrics import (
     evaluate_codes,
 )
 from acstate_wrapper.nn.model import ACStateModel
+from acstate_wrapper.run_folder import RUN_OUTPUTS, writes_folder
 from acstate_wrapper.training.objectives import get_objective
 from acstate_wrapper.training.trainer import TrainConfig, train
 
@@ -187,6 +188,7 @@ def discover(
     return result.model, report
 
 
+@writes_folder(owned=RUN_OUTPUTS)
 def write_outputs(
     out: Path,
     model: ACStateModel,
@@ -197,8 +199,8 @@ def write_outputs(
     train_codes: np.ndarray,
     test_codes: np.ndarray,
 ) -> None:
-    """Encoder folder, metrics.json, report.md and PNG plots under ``out``."""
-    out.mkdir(parents=True, exist_ok=True)
+    """Encoder folder, metrics.json, report.md and PNG plots under ``out``, written
+    atomically (staged beside ``out``, then swapped in whole: see ``writes_folder``)."""
     save_model(
         model,
         out / "encoder",
@@ -206,6 +208,8 @@ def write_outputs(
             "env_id": report.env_id,
             "env_kwargs": report.env_kwargs,
             "objective": report.objective,
+            "samples": report.samples,
+            "seed": report.seed,
         },
     )
     (out / "metrics.json").write_text(json.dumps(report.as_dict(), indent=2))

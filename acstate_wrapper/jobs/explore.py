@@ -51,6 +51,7 @@ from acstate_wrapper.nn.model import ACStateModel
 from acstate_wrapper.planning.goal_seeker import RANDOM_STEPS, GoalSeeker
 from acstate_wrapper.planning.latent_mdp import LatentMDP
 from acstate_wrapper.planning.planner import Planner
+from acstate_wrapper.run_folder import RUN_OUTPUTS, writes_folder
 from acstate_wrapper.training.trainer import (
     DiscoveryWarning,
     MemorisationWarning,
@@ -114,6 +115,14 @@ class ExploreConfig:
             )
         if self.eval_samples < 0:
             raise ValueError(f"eval_samples must be >= 0, got {self.eval_samples}")
+        from exo_envs.validation import check_float, check_int
+
+        check_int(self.max_refit_every, "max_refit_every", low=self.refit_every)
+        check_int(self.planner_samples, "planner_samples", low=1)
+        check_int(self.seed, "seed", low=0)
+        check_float(self.min_prob, "min_prob", 0.0, 1.0)
+        if not isinstance(self.train, TrainConfig):
+            raise TypeError(f"train must be a TrainConfig, got {type(self.train).__name__}")
 
 
 def explore(
@@ -355,6 +364,7 @@ def run_exploration(
     return report, planning
 
 
+@writes_folder(owned=RUN_OUTPUTS)  # staged, then swapped in whole
 def _write_outputs(
     out: Path,
     env: gym.Env,
@@ -366,7 +376,6 @@ def _write_outputs(
     from acstate_wrapper.checkpoint import save_model
     from acstate_wrapper.jobs.plots import plot_exploration, plot_visitation
 
-    out.mkdir(parents=True, exist_ok=True)
     save_model(
         model, out / "encoder", extra={"env_id": report.env_id, "env_kwargs": report.env_kwargs}
     )

@@ -22,6 +22,7 @@ from exo_envs.viewer import key_bindings
 
 GRID_SIDE = 3
 NUM_CELLS = GRID_SIDE * GRID_SIDE
+MAX_IMAGE_SIZE = 1024
 ACTION_NAMES = ("forward", "reverse", "left", "right", "stay")
 FORWARD, REVERSE, LEFT, RIGHT, STAY = range(len(ACTION_NAMES))
 MOVES = ((1, 0), (-1, 0), (0, -1), (0, 1), (0, 0))
@@ -131,8 +132,6 @@ class DistractorArmEnv(ExoBMDPEnv[np.ndarray]):
     50 steps).
     """
 
-    supports_endo_reset = False  # reset ignores options["endo_state"]
-
     def __init__(
         self,
         render_mode: str | None = None,
@@ -174,10 +173,10 @@ class DistractorArmEnv(ExoBMDPEnv[np.ndarray]):
         size = config.image_size
         if isinstance(size, bool) or not isinstance(size, (int, np.integer)):
             raise TypeError(f"image_size must be an int, got {size!r}")
-        if size < MIN_IMAGE_SIZE:
+        if not MIN_IMAGE_SIZE <= size <= MAX_IMAGE_SIZE:
             raise ValueError(
-                f"image_size must be >= {MIN_IMAGE_SIZE} (smaller images cannot show the "
-                f"arm's pose), got {size}"
+                f"image_size must be in [{MIN_IMAGE_SIZE}, {MAX_IMAGE_SIZE}] (smaller images "
+                f"cannot show the arm's pose; larger ones take gigabytes), got {size}"
             )
         if config.camera not in CAMERAS:
             raise ValueError(f"camera must be one of {CAMERAS}, got {config.camera!r}")
@@ -225,15 +224,12 @@ class DistractorArmEnv(ExoBMDPEnv[np.ndarray]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start a new episode; ``options={"endo_state": s}`` puts the arm's end effector
+        in cell ``s`` (an evaluation aid: planning benchmarks start from chosen cells)."""
         super().reset(seed=seed)
         rng = self.np_random
         config = self.config
-        if config.start is not None:
-            self._cell = int(config.start)
-        elif config.goal is not None:
-            self._cell = int(rng.choice(np.delete(np.arange(NUM_CELLS), config.goal)))
-        else:
-            self._cell = int(rng.integers(NUM_CELLS))
+        self._cell = self._draw_endo_start(options, config.start, config.goal)
         for distractor in self.distractors:
             distractor.reset(rng)
         self._steps = 0
@@ -247,11 +243,7 @@ class DistractorArmEnv(ExoBMDPEnv[np.ndarray]):
             distractor.step(rng)
         self._steps += 1
         obs, info = self._observe(), self._info()
-        reward, terminated = 0.0, False
-        if self.config.goal is not None:
-            terminated = self._cell == self.config.goal
-            reward = 1.0 if terminated else 0.0
-            info["is_success"] = terminated
+        reward, terminated = self._goal_outcome(self._cell, self.config.goal, info)
         return obs, reward, terminated, False, info
 
     def _shifted(self) -> bool:

@@ -37,6 +37,7 @@ ELEVATIONS_DEG = (-30.0, 0.0, 30.0)
 NUM_ELEVATIONS = len(ELEVATIONS_DEG)
 OBS_LAYOUTS = ("stack", "tiled")
 MIN_VIEW_SIZE = 8
+MAX_VIEW_SIZE = 1024
 CACHE_LIMIT_BYTES = 256 << 20
 """Above this many bytes of panoramas, render each step instead of caching them all."""
 TEXTURE_SIZE = 16
@@ -131,8 +132,6 @@ class HouseNavEnv(ExoBMDPEnv[np.ndarray]):
         (True, True)
     """
 
-    supports_endo_reset = False  # reset ignores options["endo_state"]
-
     def __init__(
         self,
         render_mode: str | None = None,
@@ -198,10 +197,10 @@ class HouseNavEnv(ExoBMDPEnv[np.ndarray]):
         size = config.view_size
         if isinstance(size, bool) or not isinstance(size, (int, np.integer)):
             raise TypeError(f"view_size must be an int (pixels per side), got {size!r}")
-        if size < MIN_VIEW_SIZE:
+        if not MIN_VIEW_SIZE <= size <= MAX_VIEW_SIZE:
             raise ValueError(
-                f"view_size must be >= {MIN_VIEW_SIZE} pixels, got {size}: "
-                "smaller views cannot show the rooms apart"
+                f"view_size must be in [{MIN_VIEW_SIZE}, {MAX_VIEW_SIZE}] pixels, got {size}: "
+                "smaller views cannot show the rooms apart, larger ones take gigabytes"
             )
         stay = config.elevation_stay_prob
         if isinstance(stay, bool) or not isinstance(stay, (int, float)) or not 0 <= stay <= 1:
@@ -254,15 +253,11 @@ class HouseNavEnv(ExoBMDPEnv[np.ndarray]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start a new episode; ``options={"endo_state": s}`` starts at viewpoint ``s`` (an
+        evaluation aid: planning benchmarks start from chosen viewpoints)."""
         super().reset(seed=seed)
         rng = self.np_random
-        if self._start is not None:
-            self._viewpoint_id = self._start
-        elif self._goal is not None:
-            others = np.delete(np.arange(self.num_endo_states), self._goal)
-            self._viewpoint_id = int(rng.choice(others))
-        else:
-            self._viewpoint_id = int(rng.integers(self.num_endo_states))
+        self._viewpoint_id = self._draw_endo_start(options, self._start, self._goal)
         self._elevation = int(rng.integers(NUM_ELEVATIONS))
         return self._observation(), self._info()
 
@@ -277,11 +272,7 @@ class HouseNavEnv(ExoBMDPEnv[np.ndarray]):
             jump = 1 + min(int((draw - stay) / (1 - stay) * 2), 1)
             self._elevation = (self._elevation + jump) % NUM_ELEVATIONS
         info = self._info()
-        reward, terminated = 0.0, False
-        if self._goal is not None:
-            terminated = self._viewpoint_id == self._goal
-            reward = 1.0 if terminated else 0.0
-            info["is_success"] = terminated
+        reward, terminated = self._goal_outcome(self._viewpoint_id, self._goal, info)
         return self._observation(), reward, terminated, False, info
 
     def _observation(self) -> np.ndarray:

@@ -20,10 +20,15 @@ from exo_envs.core import ExoBMDPEnv
 from exo_envs.grid import MOVE_NAMES, NUM_MOVES
 from exo_envs.maze.layout import LAYOUTS, MazeLayout
 from exo_envs.maze.render import MazeRenderer
+from exo_envs.validation import check_int
 from exo_envs.viewer import GRID_MOVE_KEYS, key_bindings
 
 OBS_TYPES = ("pixels", "grid")
 EXO_BLOCK = 1024
+MAX_NUM_EXO = 1024
+"""The most exogenous mazes (and reset actions) an env accepts."""
+MAX_FRAME_BYTES = 64 << 20
+"""The largest pixel observation (64 MiB: 1,024 mazes of 80-pixel tiles take 19 MiB)."""
 
 LayoutSpec = str | Sequence[str] | MazeLayout
 
@@ -170,16 +175,17 @@ class MultiMazeEnv(ExoBMDPEnv[np.ndarray]):
         config = self.config
         if config.obs_type not in OBS_TYPES:
             raise ValueError(f"obs_type must be one of {OBS_TYPES}, got {config.obs_type!r}")
-        for name in ("num_exo", "num_reset_actions", "tile_size"):
-            value = getattr(config, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise TypeError(f"{name} must be an int, got {value!r}")
-        if config.num_exo < 0:
+        # bounded so that an absurd value fails here, not after building a billion mazes
+        check_int(config.num_exo, "num_exo", 0, MAX_NUM_EXO)
+        check_int(config.num_reset_actions, "num_reset_actions", 0, MAX_NUM_EXO)
+        check_int(config.tile_size, "tile_size", 1, 1024)
+        frame = 3 * config.tile_size**2 * (1 + config.num_exo)
+        if config.obs_type == "pixels" and frame > MAX_FRAME_BYTES:
             raise ValueError(
-                f"num_exo must be >= 0 (0 means no exogenous mazes), got {config.num_exo}"
+                f"tile_size={config.tile_size} with num_exo={config.num_exo} makes "
+                f"{frame / 2**20:.0f} MiB frames, more than {MAX_FRAME_BYTES >> 20} MiB; use a "
+                "smaller tile_size, fewer mazes, or obs_type='grid'"
             )
-        if config.num_reset_actions < 0:
-            raise ValueError(f"num_reset_actions must be >= 0, got {config.num_reset_actions}")
 
     def _cell_state(self, cell: tuple[int, int] | None, name: str) -> int:
         assert cell is not None
@@ -232,24 +238,10 @@ class MultiMazeEnv(ExoBMDPEnv[np.ndarray]):
         rng = self.np_random
         for i, layout in enumerate(self.layouts):
             self._states[i] = rng.integers(layout.num_states)
-        if options and "endo_state" in options:
-            self._states[0] = self._checked_state(options["endo_state"])
-        elif self._start_state is not None:
-            self._states[0] = self._start_state
-        elif self._goal_state is not None:
-            others = np.delete(np.arange(self.num_endo_states), self._goal_state)
-            self._states[0] = rng.choice(others)
+        self._states[0] = self._draw_endo_start(
+            options, self._start_state, self._goal_state, drawn=int(self._states[0])
+        )
         return self._observation(), self._info()
-
-    def _checked_state(self, state: Any) -> int:
-        if isinstance(state, bool) or not isinstance(state, (int, np.integer)):
-            raise TypeError(f"options['endo_state'] must be an int state id, got {state!r}")
-        if not 0 <= state < self.num_endo_states:
-            raise ValueError(
-                f"options['endo_state']={state} is out of range: the controlled maze has "
-                f"states 0..{self.num_endo_states - 1} (see cell_of)"
-            )
-        return int(state)
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         action = self._check_action(action)
@@ -257,11 +249,7 @@ class MultiMazeEnv(ExoBMDPEnv[np.ndarray]):
         if self.config.num_exo:
             self._states[1:] = self._exo_flat[NUM_MOVES * self._states[1:] + self._next_moves()]
         info = self._info()
-        reward, terminated = 0.0, False
-        if self._goal_state is not None:
-            terminated = bool(self._states[0] == self._goal_state)
-            reward = 1.0 if terminated else 0.0
-            info["is_success"] = terminated
+        reward, terminated = self._goal_outcome(int(self._states[0]), self._goal_state, info)
         return self._observation(), reward, terminated, False, info
 
     def _next_moves(self) -> np.ndarray:

@@ -43,11 +43,24 @@ DETERMINISTIC_TOY_TEXT: dict[str, dict[str, Any]] = {
 
 
 def make_stock(stock: str, stock_kwargs: Mapping[str, Any] | None = None) -> gym.Env:
-    """``gym.make`` of a stock id (importing ``minigrid`` for ``MiniGrid-`` ids)."""
+    """``gym.make`` of a stock id (importing ``minigrid`` for ``MiniGrid-`` ids).
+
+    Only registered ids are made: the ``module:Env-v0`` form, which makes Gymnasium
+    import ``module``, is refused (the id may come from a file's kwargs).
+    """
+    if not isinstance(stock, str):
+        raise TypeError(f"stock must be a registered env id (a str), got {stock!r}")
     if stock.startswith("MiniGrid-"):
         from exo_envs.stock.minigrid_adapter import require_minigrid
 
         require_minigrid()
+    if ":" in stock or stock not in gym.registry:
+        raise ValueError(
+            f"stock must be a registered Gymnasium id such as 'FrozenLake-v1' or "
+            f"'MiniGrid-Empty-8x8-v0' (no 'module:' prefix), got {stock!r}"
+        )
+    if stock_kwargs is not None and not isinstance(stock_kwargs, Mapping):
+        raise TypeError(f"stock_kwargs must be a dict of gym.make kwargs, got {stock_kwargs!r}")
     kwargs = dict(stock_kwargs or {})
     for family, deterministic in DETERMINISTIC_TOY_TEXT.items():
         if stock.startswith(family):
