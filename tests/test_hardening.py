@@ -527,7 +527,7 @@ def test_failed_pretraining_leaves_no_temporary_folder(tmp_path, monkeypatch):
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     never_quantises = TrainConfig(steps=20, batch_size=16, max_k=3, num_threads=1,
                                   eval_every=10, quantize_after=1.0)  # fmt: skip
-    with pytest.raises(CheckpointError, match="before quantisation started"):
+    with pytest.raises(CheckpointError, match="before quantization started"):
         ACStateObservation(grid_env(), pretrain_steps=100, train_config=never_quantises,
                            progress=False)  # fmt: skip
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith("acstate-")] == []

@@ -21,7 +21,7 @@ from torch import nn
 from acstate_wrapper.checkpoint import (
     CHECKPOINT_FORMAT,
     CheckpointError,
-    _model_config,
+    model_config_from_json,
     read_config,
 )
 from acstate_wrapper.integrations.encoder_source import (
@@ -109,7 +109,7 @@ def _config_from_json(text: str) -> ModelConfig:
                 f"encoder_config has checkpoint format {meta.get('format')!r}; this version "
                 f"of acstate reads format {CHECKPOINT_FORMAT}"
             )
-        return _model_config(meta["model"])
+        return model_config_from_json(meta["model"])
     except (json.JSONDecodeError, AttributeError, KeyError, TypeError) as error:
         raise CheckpointError(
             f"encoder_config is not the JSON that encoder_config_json writes ({error!r}); "

@@ -30,6 +30,7 @@ from exo_envs.noise.shift import noise_layers
 from exo_envs.noise.stack import add_noise
 from exo_envs.stock.ground_truth import GroundTruth
 from exo_envs.validation import check_int
+from exo_envs.viewer import key_bindings
 
 DEFAULT_CACHE_BYTES = 32 * 2**20
 """Frame cache bound of each base env (32 MiB: every state of the suite at 48x48)."""
@@ -40,6 +41,23 @@ DETERMINISTIC_TOY_TEXT: dict[str, dict[str, Any]] = {
     "Taxi": {"is_rainy": False, "fickle_passenger": False},
 }
 """Stock kwargs that make each toy-text env deterministic (set unless given)."""
+
+
+STOCK_KEYS: dict[str, dict[str, int]] = {
+    "FrozenLake": {"K_LEFT": 0, "K_DOWN": 1, "K_RIGHT": 2, "K_UP": 3},
+    "CliffWalking": {"K_UP": 0, "K_RIGHT": 1, "K_DOWN": 2, "K_LEFT": 3},
+    "Taxi": {"K_DOWN": 0, "K_UP": 1, "K_RIGHT": 2, "K_LEFT": 3, "K_p": 4, "K_o": 5},
+    "MiniGrid": {
+        "K_LEFT": 0,
+        "K_RIGHT": 1,
+        "K_UP": 2,
+        "K_p": 3,
+        "K_o": 4,
+        "K_t": 5,
+        "K_RETURN": 6,
+    },
+}
+"""pygame key names for each stock family's actions, in the family's own action order."""
 
 
 def make_stock(stock: str, stock_kwargs: Mapping[str, Any] | None = None) -> gym.Env:
@@ -183,6 +201,17 @@ class StockExoEnv(ExoBMDPEnv[np.ndarray]):
         self.observation_space = self.stack.observation_space
         self.action_space = gym.spaces.Discrete(int(self.base.action_space.n))
         self._frame: np.ndarray | None = None
+
+    def get_keys_to_action(self) -> dict[tuple[int, ...], int]:
+        """Keys for :func:`gymnasium.utils.play.play`: arrows in each stock
+        family's own action order, plus its extra actions (Taxi: P pick up, O drop off;
+        MiniGrid: arrows turn and go forward, P pick up, O drop, T toggle, Enter done)."""
+        family = next((name for name in STOCK_KEYS if self.stock_id.startswith(name)), None)
+        if family is None:
+            keys = {f"K_{i}": i for i in range(min(10, int(self.action_space.n)))}
+        else:
+            keys = STOCK_KEYS[family]
+        return key_bindings(keys)
 
     # ------------------------------------------------------------ ground truth
     @property
