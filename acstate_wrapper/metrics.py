@@ -159,14 +159,18 @@ def dynamics_difference_error(
     return float(100.0 * tv[visited].mean())
 
 
-def tabular_inverse_loss(table: np.ndarray, labels: np.ndarray, k: int) -> float:
+def tabular_inverse_loss(
+    table: np.ndarray, labels: np.ndarray, k: int, start: np.ndarray | None = None
+) -> float:
     """Bayes-optimal ``k``-step inverse loss (nats) of a tabular encoder under random actions.
 
     ``table[s, a]`` is a deterministic transition table, ``labels[s]`` the code an encoder
-    gives state ``s``. States start uniformly, actions are uniform; the loss is
+    gives state ``s``. States start from ``start`` (default uniform; the stationary
+    distribution gives the loss of one long trajectory), actions are uniform; the loss is
     ``H(a_t | code(s_t), code(s_{t+k}))``, the cross-entropy an ideal inverse model on
     these codes reaches. Two encoders with equal loss are indistinguishable to that
-    objective (the paper's one-step counterexample).
+    objective (the paper's one-step counterexample). :mod:`acstate_wrapper.exact_losses`
+    computes it for every partition at once.
     """
     n_states, n_actions = table.shape
     n_codes = int(labels.max()) + 1
@@ -178,8 +182,9 @@ def tabular_inverse_loss(table: np.ndarray, labels: np.ndarray, k: int) -> float
     for a in range(n_actions):
         reach[:, a, :] = later[table[:, a]]
     joint = np.zeros((n_codes, n_actions, n_codes))  # P(code, a, code')
+    weights = np.full(n_states, 1.0 / n_states) if start is None else np.asarray(start, float)
     for s in range(n_states):
-        np.add.at(joint[labels[s]], (slice(None), labels), reach[s] / (n_states * n_actions))
+        np.add.at(joint[labels[s]], (slice(None), labels), reach[s] * weights[s] / n_actions)
     pair = joint.sum(axis=1, keepdims=True)
     mask = joint > 0
     return float(-(joint[mask] * np.log((joint / np.where(pair > 0, pair, 1))[mask])).sum())

@@ -20,7 +20,9 @@ from gymnasium.envs.registration import register, registry
 
 if TYPE_CHECKING:  # the classes load on first use (PEP 562): ``import exo_envs`` stays cheap
     from exo_envs.arm.env import DistractorArmConfig, DistractorArmEnv
+    from exo_envs.cart.env import PeriodicCartEnv
     from exo_envs.core import ExoBMDPEnv
+    from exo_envs.cycles.env import TabularCyclesEnv
     from exo_envs.house.env import HouseNavConfig, HouseNavEnv
     from exo_envs.house.layout import HouseLayout
     from exo_envs.maze.env import MultiMazeConfig, MultiMazeEnv, NineMazeEnv, ResetMazeEnv
@@ -38,6 +40,8 @@ _LAZY: dict[str, str] = {
     "MultiMazeEnv": "exo_envs.maze.env",
     "NineMazeEnv": "exo_envs.maze.env",
     "ResetMazeEnv": "exo_envs.maze.env",
+    "PeriodicCartEnv": "exo_envs.cart.env",
+    "TabularCyclesEnv": "exo_envs.cycles.env",
 }
 
 __all__ = [
@@ -53,6 +57,8 @@ __all__ = [
     "MultiMazeEnv",
     "NineMazeEnv",
     "ResetMazeEnv",
+    "PeriodicCartEnv",
+    "TabularCyclesEnv",
     "register_envs",
 ]
 
@@ -102,6 +108,19 @@ ENV_SPECS: dict[str, dict] = {
         "kwargs": {"image_size": 64, "goal": 0},
         "max_episode_steps": 50,
     },
+    "ExoEnvs/PeriodicCycles-v0": {
+        "entry_point": "exo_envs.cycles.env:TabularCyclesEnv",
+        "kwargs": {"construction": "periodic"},
+    },
+    "ExoEnvs/SinglePrimeCycles-v0": {
+        "entry_point": "exo_envs.cycles.env:TabularCyclesEnv",
+        "kwargs": {"construction": "single_prime"},
+    },
+    "ExoEnvs/DoublePrimeCycles-v0": {
+        "entry_point": "exo_envs.cycles.env:TabularCyclesEnv",
+        "kwargs": {"construction": "double_prime"},
+    },
+    "ExoEnvs/PeriodicCart-v0": {"entry_point": "exo_envs.cart.env:PeriodicCartEnv"},
 }
 """Every registered id and its registration arguments (kwargs are JSON-serialisable)."""
 

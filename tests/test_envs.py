@@ -100,6 +100,7 @@ def test_pickle_round_trip(env_id):
     env.step(0)
     clone = pickle.loads(pickle.dumps(env))
     for action in [1, 2, 3, 0]:
+        action %= int(env.action_space.n)  # the cycles and the cart have 2 actions
         a = env.step(action)
         b = clone.step(action)
         np.testing.assert_array_equal(a[0], b[0])
@@ -140,7 +141,7 @@ def test_sync_vector_env(env_id):
     envs = gym.vector.SyncVectorEnv([lambda: make_small(env_id) for _ in range(3)])
     obs, infos = envs.reset(seed=[0, 1, 2])
     assert obs.shape == (3, *envs.single_observation_space.shape)
-    obs, _, _, _, infos = envs.step(np.array([0, 1, 2]))
+    obs, _, _, _, infos = envs.step(np.array([0, 1, 2]) % envs.single_action_space.n)
     assert infos["endo_state"].shape == (3,)
     envs.close()
 
