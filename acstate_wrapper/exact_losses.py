@@ -24,10 +24,12 @@ noise have the same losses on the endogenous chain alone (the noise is independe
 the states and actions), which is how chains too large to enumerate are solved.
 
 Example:
-    >>> table = np.array([[1, 1], [2, 2], [0, 3], [0, 0]])  # the action matters at 2 only
-    >>> solution = solve(endo_chain(table), max_k=3, truth=np.arange(4))
-    >>> [(row.k, row.verdict) for row in solution.rows("acstate")]
-    [(1, 'correct'), (2, 'correct'), (3, 'correct')]
+    >>> periodic = np.array([[1, 3], [2, 2], [0, 0], [4, 4], [0, 0]])  # two 3-cycles
+    >>> solution = solve(endo_chain(periodic), max_k=3)
+    >>> [(row.verdict, row.n_cells) for row in solution.rows("acstate")]
+    [('wrong', 3), ('wrong', 3), ('wrong', 3)]
+    >>> [(row.verdict, row.n_cells) for row in solution.rows("acdf")]
+    [('wrong', 4), ('correct', 5), ('correct', 5)]
 """
 
 from __future__ import annotations
@@ -158,7 +160,8 @@ def random_policy_trajectory(
     draws = rng.random(steps)
     for t in range(steps):
         row = cumulative[actions[t], states[t]]
-        states[t + 1] = min(int(np.searchsorted(row, draws[t] * row[-1], side="right")), len(row) - 1)
+        drawn = int(np.searchsorted(row, draws[t] * row[-1], side="right"))
+        states[t + 1] = min(drawn, len(row) - 1)
     return states, actions
 
 
@@ -294,9 +297,75 @@ def partition_losses(
         return _conditional_entropy(r_train, axis=2), _conditional_entropy(r_train[:, :1], 4)[:, 0]
     n_actions = train.shape[1]
     inverse = _conditional_cross_entropy(r_train, r_held, axis=2, uniform_size=n_actions)
-    forward = _conditional_cross_entropy(
-        r_train[:, :1], r_held[:, :1], axis=4, uniform_size=n_max
+    forward = _conditional_cross_entropy(  # an unseen (code, action): every code at the floor
+        r_train[:, :1], r_held[:, :1], axis=4, uniform_size=round(1 / PROBABILITY_FLOOR)
     )[:, 0]
+    return inverse, forward
+
+
+def _subset_joints(joint: np.ndarray) -> np.ndarray:
+    """``[A, 2^n, 2^n]``: the mass of (any state in subset C, action, any state in C')."""
+    n = joint.shape[-1]
+    member = ((np.arange(2**n)[None, :] >> np.arange(n)[:, None]) & 1).astype(np.float64)
+    return member.T[None] @ joint @ member[None]
+
+
+def _pair_costs(train: np.ndarray, held_out: np.ndarray, population: bool) -> np.ndarray:
+    """``[2^n, 2^n]``: the inverse loss's share from the cell pair ``(C, C')`` at one
+    horizon (``train``, ``held_out``: ``[A, n, n]``), per unit of held-out mass.
+
+    A partition's loss is the sum over its pairs of cells, so one table serves all.
+    """
+    t = _subset_joints(train)
+    if population:
+        return (xlogy(t.sum(0), t.sum(0)) - xlogy(t, t).sum(0)) / train.sum()
+    h = _subset_joints(held_out)
+    pair = t.sum(0, keepdims=True)
+    probs = np.divide(t, pair, out=np.full(t.shape, 1.0 / len(t)), where=pair > 0)
+    return -(h * np.log(np.maximum(probs, PROBABILITY_FLOOR))).sum(0) / held_out.sum()
+
+
+def _forward_costs(
+    train: np.ndarray, held_out: np.ndarray, population: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """The forward loss's share per cell pair ``[2^n, 2^n]`` and per cell ``[2^n]``
+    (``train``, ``held_out``: the ``k = 1`` joints ``[A, n, n]``), per unit of mass."""
+    t = _subset_joints(train)
+    row = t[:, :, -1]  # the last subset holds every state: the mass of (C, a, anything)
+    if population:
+        mass = train.sum()
+        return -xlogy(t, t).sum(0) / mass, xlogy(row, row).sum(0) / mass
+    h = _subset_joints(held_out)
+    probs = np.divide(t, row[:, :, None], out=np.zeros(t.shape), where=row[:, :, None] > 0)
+    mass = held_out.sum()
+    return -(h * np.log(np.maximum(probs, PROBABILITY_FLOOR))).sum(0) / mass, np.zeros(len(row[0]))
+
+
+def _solve_losses(
+    train: np.ndarray, held_out: np.ndarray, partitions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`partition_losses` of every partition at once, from cell-pair tables: the
+    inverse losses ``[P, K]`` and forward losses ``[P]``."""
+    population = held_out is train
+    n = partitions.shape[1]
+    n_cells = partitions.max(axis=1) + 1
+    masks = np.zeros((len(partitions), n), dtype=np.int64)
+    np.add.at(masks, (np.arange(len(partitions))[:, None], partitions), 1 << np.arange(n))
+    groups = [np.flatnonzero(n_cells == m) for m in range(1, n + 1)]
+    inverse = np.empty((len(partitions), len(train)))
+    forward = np.zeros(len(partitions))
+
+    def pair_sum(table: np.ndarray, rows: np.ndarray, m: int) -> np.ndarray:
+        cell = masks[rows, :m]
+        return table[cell[:, :, None], cell[:, None, :]].sum(axis=(1, 2))
+
+    for k in range(len(train)):
+        table = _pair_costs(train[k], held_out[k], population)
+        for m, rows in enumerate(groups, start=1):
+            inverse[rows, k] = pair_sum(table, rows, m)
+    pairs, singles = _forward_costs(train[0], held_out[0], population)
+    for m, rows in enumerate(groups, start=1):
+        forward[rows] = pair_sum(pairs, rows, m) + singles[masks[rows, :m]].sum(axis=1)
     return inverse, forward
 
 
@@ -340,10 +409,8 @@ class Solution:
         horizon solved (None if it is wrong at the largest)."""
         first = None
         for choice in self.rows(objective):
-            if choice.verdict == "correct":
-                first = choice.k if first is None else first
-            else:
-                first = None
+            correct = choice.verdict == "correct"
+            first = (choice.k if first is None else first) if correct else None
         return first
 
 
@@ -353,7 +420,6 @@ def solve(
     truth: np.ndarray | None = None,
     joints: tuple[np.ndarray, np.ndarray] | None = None,
     rtol: float = 1e-9,
-    batch: int = 4096,
 ) -> Solution:
     """The encoders AC-State and ACDF pick at every horizon ``1..max_k``, over every
     partition of ``chain``'s states.
@@ -366,7 +432,6 @@ def solve(
             the exact :func:`population_joints`.
         rtol: a partition ties with the minimum when its loss is within ``rtol`` of it
             (relative; the paper's sampled experiments used 1e-3).
-        batch: partitions per vectorised block.
     """
     truth = chain.truth() if truth is None else canonical(truth)
     if joints is None:
@@ -377,11 +442,7 @@ def solve(
             raise ValueError(f"the joints hold {train.shape[0]} horizons, fewer than max_k={max_k}")
         train, held_out = train[:max_k], held_out[:max_k]
     partitions = set_partitions(chain.n_states).astype(np.int64)
-    inverse = np.empty((len(partitions), max_k))
-    forward = np.empty(len(partitions))
-    for start in range(0, len(partitions), batch):
-        block = slice(start, start + batch)
-        inverse[block], forward[block] = partition_losses(train, partitions[block], held_out)
+    inverse, forward = _solve_losses(train, held_out, partitions)
     horizon_mean = np.cumsum(inverse, axis=1) / np.arange(1, max_k + 1)
     n_cells = partitions.max(axis=1) + 1
     truth_index = int(np.flatnonzero((partitions == truth).all(axis=1))[0])

@@ -56,8 +56,8 @@ __all__ = [
     "MultiMazeConfig",
     "MultiMazeEnv",
     "NineMazeEnv",
-    "ResetMazeEnv",
     "PeriodicCartEnv",
+    "ResetMazeEnv",
     "TabularCyclesEnv",
     "register_envs",
 ]

@@ -27,7 +27,7 @@ AC-State's exploration at 80 codes serves ``codes``, ``samples`` and the AC-Stat
 
 Example:
     >>> sorted(TABLES)
-    ['arm', 'codes', 'housenav', 'mazes', 'samples']
+    ['acdf', 'arm', 'codes', 'housenav', 'mazes', 'samples']
 """
 
 from __future__ import annotations
@@ -699,7 +699,14 @@ def samples_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
     )
 
 
+def _acdf_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
+    from acstate_wrapper.jobs.acdf_table import acdf_table  # it imports this module
+
+    return acdf_table(quick, out, progress)
+
+
 TABLES: dict[str, Table] = {
+    "acdf": Table("AC-State vs ACDF: tabular counterexamples (exact) and the cart", _acdf_table),
     "arm": Table("robot arm: reconstruction error, accuracy, DDE per method", arm_table),
     "housenav": Table(
         "house navigation: viewpoint and exo-noise-ignoring accuracy, parsimony, DDE",

@@ -6,7 +6,9 @@ of the paper's tables put another head on the *same* encoder and bottleneck:
 * ``"decoder"``: the autoencoder reconstructs the observation from its code;
 * ``"forward"``: the forward generative model predicts the next observation from the
   code and the action;
-* ``"projection"``: the contrastive models compare projected codes (InfoNCE).
+* ``"projection"``: the contrastive models compare projected codes (InfoNCE);
+* ``"latent_forward"``: ACDF's latent forward model predicts the next code's vector from
+  the code and the action (:class:`LatentForwardHead`).
 
 A model builds the head its :class:`~acstate_wrapper.nn.model.ModelConfig` names, so the
 head's weights are ordinary submodule parameters: the optimiser sees them and
@@ -21,7 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-HEAD_KINDS = ("decoder", "forward", "projection")
+HEAD_KINDS = ("decoder", "forward", "projection", "latent_forward")
 
 TARGET_SIDE = 16
 """Images are average-pooled until their height is at most this many pixels."""
@@ -92,6 +94,34 @@ class ObservationDecoder(nn.Module):
         return self.net(vectors)
 
 
+class LatentForwardHead(nn.Module):
+    """ACDF's latent forward model: ``(code vector, action) -> predicted next code vector``.
+
+    :meth:`code_logits` turns the prediction into a distribution over a codebook: the
+    logit of each code is minus its squared distance to the prediction, times a learned
+    sharpness, so a deterministic latent model can reach a loss near 0.
+
+    Example:
+        >>> head = LatentForwardHead(latent_dim=4, n_actions=2, hidden=8)
+        >>> head(torch.zeros(3, 4), torch.tensor([0, 1, 1])).shape
+        torch.Size([3, 4])
+    """
+
+    def __init__(self, latent_dim: int, n_actions: int, hidden: int) -> None:
+        super().__init__()
+        self.n_actions = n_actions
+        self.net = _mlp(latent_dim + n_actions, hidden, latent_dim)
+        self.log_sharpness = nn.Parameter(torch.zeros(()))
+
+    def forward(self, vectors: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        one_hot = F.one_hot(actions, self.n_actions).to(vectors.dtype)
+        return self.net(torch.cat([vectors, one_hot], dim=-1))
+
+    def code_logits(self, predicted: torch.Tensor, codebook: torch.Tensor) -> torch.Tensor:
+        """``[B, n_codes]`` logits of the next code from predictions ``[B, D]``."""
+        return -torch.cdist(predicted, codebook).pow(2) * self.log_sharpness.exp()
+
+
 def build_head(
     kind: str | None,
     obs_shape: tuple[int, ...],
@@ -108,6 +138,8 @@ def build_head(
         raise ValueError(f"unknown head {kind!r}; choose None or one of {HEAD_KINDS}")
     if kind == "projection":
         return _mlp(latent_dim, hidden, PROJECTION_DIM)
+    if kind == "latent_forward":
+        return LatentForwardHead(latent_dim, n_actions, hidden)
     target = ReconstructionTarget(obs_shape, low, high)
     return ObservationDecoder(
         latent_dim, hidden, target, n_actions=n_actions if kind == "forward" else 0

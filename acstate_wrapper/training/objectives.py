@@ -12,7 +12,11 @@ so in the paper's tables only the objective differs:
 * ``autoencoder``: reconstruct ``x_t`` from ``f(x_t)`` (squared error);
 * ``forward``: predict ``x_{t+1}`` from ``f(x_t)`` and ``a_t`` (squared error);
 * ``contrastive``: temporal InfoNCE, ``f(x_t)`` against ``f(x_{t+k})`` among the batch;
-* ``simclr``: InfoNCE between two augmentations (shift, brightness) of ``x_t``.
+* ``simclr``: InfoNCE between two augmentations (shift, brightness) of ``x_t``;
+* ``acdf``: the multi-step inverse loss plus a latent forward loss,
+  ``-log P(f(x_{t+1}) | f(x_t), a_t)`` (Levine, Stone and Zhang, 2024): codes whose
+  counted transitions are not deterministic cost extra, which the inverse loss alone
+  does not see (:mod:`acstate_wrapper.exact_losses` has the tabular counterexamples).
 
 Before quantisation the tile-token encoder gives one vector per tile ``[B, n_tiles, D]``;
 every loss is then computed per token and averaged with the selection gate's weights
@@ -20,7 +24,7 @@ every loss is then computed per token and averaged with the selection gate's wei
 
 Example:
     >>> sorted(OBJECTIVES)
-    ['acstate', 'autoencoder', 'contrastive', 'forward', 'one_step_inverse', 'simclr']
+    ['acdf', 'acstate', 'autoencoder', 'contrastive', 'forward', 'one_step_inverse', 'simclr']
     >>> get_objective("forward").head, get_objective("forward").max_k
     ('forward', 1)
 """
@@ -110,6 +114,52 @@ def simclr(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor]:
         k=batch.k,
     )
     return temporal_contrastive(model, views)
+
+
+def acdf(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor]:
+    """Multi-step inverse loss plus the latent forward loss on the batch's ``k = 1`` pairs.
+
+    Once quantising, the forward loss is the cross-entropy of the next code under the
+    head's distribution over the codebook (:meth:`LatentForwardHead.code_logits`).
+    Before (no codes yet), it is the squared error predicting the next (detached)
+    feature vector, scaled by the features' variance so that shrinking every feature
+    does not lower it. Both ends share the encoder and bottleneck; the gradient reaches
+    the encoder through ``f(x_t)`` only.
+    """
+    now, later = encode_pair(model, batch)
+    logits = model.inverse_logits(now.quantized.vectors, later.quantized.vectors, batch.k)
+    inverse = inverse_nll(model, logits, batch.actions)
+    forward = latent_forward_loss(model, now, later, batch)
+    return {"inverse": inverse + forward, **bottleneck_terms(now, later)}
+
+
+def latent_forward_loss(
+    model: ACStateModel, now: Encoded, later: Encoded, batch: PairBatch
+) -> torch.Tensor:
+    """``-log P(f(x_{t+1}) | f(x_t), a_t)`` over the pairs with ``k = 1`` (0 if none)."""
+    head = _head(model, "latent_forward")
+    one = batch.k == 1
+    if not bool(one.any()):
+        return now.kl.new_zeros(())
+    source, target = now.quantized.vectors[one], later.quantized.vectors[one]
+    if source.dim() == 3:  # tile tokens before quantising: every token predicts its own
+        actions = batch.actions[one].repeat_interleave(source.shape[1])
+        source, target = source.flatten(0, 1), target.flatten(0, 1)
+    else:
+        actions = batch.actions[one]
+    predicted = head(source, actions)
+    quantizer = model.quantizer
+    if not bool(quantizer.initialised):
+        target = target.detach()
+        scale = target.var(dim=0).sum().clamp(min=1e-6)
+        return (predicted - target).pow(2).sum(-1).mean() / scale
+    if not hasattr(quantizer, "codebook"):
+        raise ValueError(
+            "the 'acdf' objective predicts codes over a VQ codebook; use "
+            "BottleneckConfig(quantizer='vq')"
+        )
+    codes = later.quantized.codes[one]
+    return F.cross_entropy(head.code_logits(predicted, quantizer.codebook), codes)
 
 
 def bottleneck_terms(now: Encoded, later: Encoded) -> dict[str, torch.Tensor]:
@@ -292,6 +342,12 @@ OBJECTIVES: dict[str, ObjectiveSpec] = {
         head="projection",
         label="SimCLR",
         reads_observations=True,
+    ),
+    "acdf": ObjectiveSpec(
+        acdf,
+        "multi-step inverse plus latent forward model (ACDF)",
+        head="latent_forward",
+        label="ACDF",
     ),
 }
 """Objectives by name, selectable in :class:`~acstate_wrapper.training.TrainConfig`."""

@@ -126,4 +126,3 @@ class TabularCyclesEnv(ExoBMDPEnv[np.ndarray]):
         row[-1] = (220, 40, 40) if self._bit else (40, 40, 40)
         frame = np.repeat(np.repeat(row[None], CELL_PIXELS, axis=0), CELL_PIXELS, axis=1)
         return np.ascontiguousarray(frame)
-
