@@ -471,6 +471,44 @@ def solve(
     return solution
 
 
+def greedy_tie(chain: TabularChain, max_k: int, objective: str, rtol: float = 1e-9) -> np.ndarray:
+    """A coarse partition tied with the truth for ``objective`` at horizon ``max_k``, for
+    chains too large to enumerate: starting from the true partition, merge any two cells
+    while the population loss stays within ``rtol`` of the truth's (greedy, first merge
+    found). Returns its labels; the truth itself when no merge keeps the loss, which shows
+    only that no *single* merge of the truth ties (the exhaustive :func:`solve` decides).
+
+    Example:
+        >>> periodic = np.array([[1, 3], [2, 2], [0, 0], [4, 4], [0, 0]])
+        >>> cells(greedy_tie(endo_chain(periodic), 3, "acstate"))  # one of the four ties
+        [[0, 1], [2], [3, 4]]
+        >>> cells(greedy_tie(endo_chain(periodic), 3, "acdf"))
+        [[0], [1], [2], [3], [4]]
+    """
+    if objective not in OBJECTIVE_NAMES:
+        raise ValueError(f"objective must be one of {OBJECTIVE_NAMES}, got {objective!r}")
+    joints = population_joints(chain, max_k)
+
+    def losses(labels: np.ndarray) -> np.ndarray:
+        inverse, forward = partition_losses(joints, labels)
+        return inverse.mean(axis=1) + (forward if objective == "acdf" else 0.0)
+
+    labels = chain.truth()
+    bound = losses(labels[None])[0] * (1 + rtol) + 1e-12
+    while labels.max() > 0:
+        n_cells = int(labels.max()) + 1
+        merged = [
+            canonical(np.where(labels == j, i, labels))
+            for i in range(n_cells)
+            for j in range(i + 1, n_cells)
+        ]
+        keep = np.flatnonzero(losses(np.array(merged)) <= bound)
+        if not len(keep):
+            break
+        labels = merged[keep[0]]
+    return labels
+
+
 def sampled_success(
     chain: TabularChain,
     max_k: int,

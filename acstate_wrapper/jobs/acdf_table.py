@@ -35,6 +35,9 @@ from acstate_wrapper.exact_losses import (
     TabularChain,
     endo_chain,
     flip_noise,
+    greedy_tie,
+    partition_losses,
+    population_joints,
     product_chain,
     sampled_success,
     solve,
@@ -247,6 +250,22 @@ def _neural_verdicts(
     return verdicts
 
 
+def cart_exact_row(env: gym.Env, max_k: int) -> dict[str, Any]:
+    """The cart's 40 positions are too many to enumerate: :func:`greedy_tie` looks for a
+    coarser partition tied with the truth for each objective at horizon ``max_k``."""
+    chain = endo_chain(env.unwrapped.endo_transition_table())
+    row: dict[str, Any] = {"method": f"PeriodicCart K={max_k} (greedy exact)"}
+    for objective in OBJECTIVES:
+        labels = greedy_tie(chain, max_k, objective)
+        n_cells = int(labels.max()) + 1
+        if n_cells == chain.n_states:
+            row[f"{objective}_exact"] = f"no merge ties ({n_cells})"
+            continue
+        _, forward = partition_losses(population_joints(chain, 1), labels[None])
+        row[f"{objective}_exact"] = f"tie: {n_cells} cells, forward {forward[0]:.2f} nats"
+    return row
+
+
 def cart_rows(scale: AcdfScale, progress: bool) -> list[dict[str, Any]]:
     """AC-State and ACDF on the periodic cart, with open-loop planning success."""
     env, train_traj, held_out = collect_runs(
@@ -319,11 +338,15 @@ def acdf_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
         row.update(dict.fromkeys(CART_COLUMNS, "-"))
     tabular_minutes = (time.perf_counter() - start) / 60
     cart = cart_rows(scale, progress)
+    if not quick:
+        cart.insert(0, cart_exact_row(make_env(CART_ENV_ID, CART_KWARGS), CART_TRAIN.max_k))
     for row in cart:
         for objective in OBJECTIVES:
             for kind in ("exact", "sampled", "neural"):
-                row[f"{objective}_{kind}"] = "-"
-        row.update({key: format(row[key], fmt) for key, fmt in CART_COLUMNS.items()})
+                row.setdefault(f"{objective}_{kind}", "-")
+        row.update(
+            {key: format(row[key], fmt) if key in row else "-" for key, fmt in CART_COLUMNS.items()}
+        )
     return TableResult(
         name="acdf",
         title="Multistep inverse is not all you need: AC-State against ACDF",
