@@ -162,6 +162,10 @@ CART_ENV_ID = "ExoEnvs/PeriodicCart-v0"
 CART_KWARGS: dict[str, Any] = {"obs_type": "grid"}
 CART_SEED = 0
 CART_TRAIN = TrainConfig(max_k=10, bottleneck=BottleneckConfig(n_codes=64))
+"""The trainer's defaults (the encoder frozen once quantising), K=10, 64 codes. With
+the encoder training on (``finetune_lr=1``) every KL weight tried merges true positions
+for both objectives (3,000 samples, 1,500 steps: KL 0.01 gives AC-State 4 codes, 18%
+accuracy, ACDF 5 codes, 23%; KL 0.002 gives 8 and 3 codes, 27% and 14%)."""
 
 
 def chain_of(env: gym.Env, flip_prob: float) -> TabularChain:
