@@ -123,8 +123,9 @@ def acdf(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor]:
     head's distribution over the codebook (:meth:`LatentForwardHead.code_logits`).
     Before (no codes yet), it is the squared error predicting the next (detached)
     feature vector, scaled by the features' variance so that shrinking every feature
-    does not lower it. Both ends share the encoder and bottleneck; the gradient reaches
-    the encoder through ``f(x_t)`` only.
+    does not lower it (per tile token, averaged with the selection gate's weights).
+    Both ends share the encoder and bottleneck; the gradient reaches the encoder through
+    ``f(x_t)`` only.
     """
     now, later = encode_pair(model, batch)
     logits = model.inverse_logits(now.quantized.vectors, later.quantized.vectors, batch.k)
@@ -142,17 +143,15 @@ def latent_forward_loss(
     if not bool(one.any()):
         return now.kl.new_zeros(())
     source, target = now.quantized.vectors[one], later.quantized.vectors[one]
+    actions = batch.actions[one]
     if source.dim() == 3:  # tile tokens before quantising: every token predicts its own
-        actions = batch.actions[one].repeat_interleave(source.shape[1])
-        source, target = source.flatten(0, 1), target.flatten(0, 1)
-    else:
-        actions = batch.actions[one]
+        actions = actions[:, None].expand(-1, source.shape[1])
     predicted = head(source, actions)
     quantizer = model.quantizer
     if not bool(quantizer.initialised):
         target = target.detach()
-        scale = target.var(dim=0).sum().clamp(min=1e-6)
-        return (predicted - target).pow(2).sum(-1).mean() / scale
+        scale = target.var(dim=0).sum(-1).clamp(min=1e-6)  # per token
+        return token_average(model, (predicted - target).pow(2).sum(-1) / scale)
     if not hasattr(quantizer, "codebook"):
         raise ValueError(
             "the 'acdf' objective predicts codes over a VQ codebook; use "
