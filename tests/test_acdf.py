@@ -212,22 +212,21 @@ def test_acdf_objective_adds_the_latent_forward_loss():
         k=torch.ones(64, dtype=torch.long),
     )
     torch.manual_seed(0)
+    before = OBJECTIVES["acdf"](model, batch)
+    assert float(before["forward"]) == 0.0  # no codes yet: the warm-up is AC-State's
+    model.quantizer.initialise(model.features(batch.now))
     terms = OBJECTIVES["acdf"](model, batch)
     model.eval()  # no noise: the inverse part is the AC-State loss exactly
     now, later = encode_pair(model, batch)
     forward = latent_forward_loss(model, now, later, batch)
     inverse = multi_step_inverse(model, batch)["inverse"]
-    assert float(OBJECTIVES["acdf"](model, batch)["inverse"].detach()) == pytest.approx(
-        float(inverse + forward), rel=1e-5
-    )
+    evaluated = OBJECTIVES["acdf"](model, batch)
+    assert float(evaluated["inverse"]) == pytest.approx(float(inverse), rel=1e-5)
+    assert float(evaluated["forward"]) == pytest.approx(float(forward), rel=1e-5)
     assert float(forward) > 0 and {"kl", "commitment"} <= set(terms)
     model.train()
-    terms["inverse"].backward()  # the forward term reaches the encoder through f(x_t)
+    terms["forward"].backward()  # the forward term reaches the encoder through f(x_t)
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.encoder.parameters())
-    model.quantizer.initialise(model.features(batch.now))
-    now, later = encode_pair(model, batch)
-    quantised = latent_forward_loss(model, now, later, batch)  # codes: a cross-entropy
-    assert 0 < float(quantised) < np.log(8) + 50
 
 
 def test_acdf_trains_end_to_end_on_a_small_sampled_case():

@@ -119,19 +119,23 @@ def simclr(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor]:
 def acdf(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor]:
     """Multi-step inverse loss plus the latent forward loss on the batch's ``k = 1`` pairs.
 
-    Once quantising, the forward loss is the cross-entropy of the next code under the
-    head's distribution over the codebook (:meth:`LatentForwardHead.code_logits`).
-    Before (no codes yet), it is the squared error predicting the next (detached)
-    feature vector, scaled by the features' variance so that shrinking every feature
-    does not lower it (per tile token, averaged with the selection gate's weights).
-    Both ends share the encoder and bottleneck; the gradient reaches the encoder through
-    ``f(x_t)`` only.
+    The trainer sums both terms; it validates (keeps the best checkpoint, stops early,
+    watches for memorisation) on ``"inverse"`` as for AC-State: the forward term's scale
+    changes when quantisation starts, so a sum would not compare across training.
+
+    The forward loss is the cross-entropy of the next code under the head's distribution
+    over the codebook (:meth:`LatentForwardHead.code_logits`), once quantising: before
+    there are no codes, and the warm-up is AC-State's (a forward term on the continuous
+    features there kept the inverse loss from falling on NineMaze in 200 steps, and an
+    unweighted per-tile one kept the tile gate from settling on PeriodicCart). Both ends
+    share the encoder and bottleneck; the gradient reaches the encoder through ``f(x_t)``
+    only, so it shapes the codes when the encoder trains on (``finetune_lr > 0``).
     """
     now, later = encode_pair(model, batch)
     logits = model.inverse_logits(now.quantized.vectors, later.quantized.vectors, batch.k)
     inverse = inverse_nll(model, logits, batch.actions)
     forward = latent_forward_loss(model, now, later, batch)
-    return {"inverse": inverse + forward, **bottleneck_terms(now, later)}
+    return {"inverse": inverse, "forward": forward, **bottleneck_terms(now, later)}
 
 
 def latent_forward_loss(
@@ -140,18 +144,10 @@ def latent_forward_loss(
     """``-log P(f(x_{t+1}) | f(x_t), a_t)`` over the pairs with ``k = 1`` (0 if none)."""
     head = _head(model, "latent_forward")
     one = batch.k == 1
-    if not bool(one.any()):
-        return now.kl.new_zeros(())
-    source, target = now.quantized.vectors[one], later.quantized.vectors[one]
-    actions = batch.actions[one]
-    if source.dim() == 3:  # tile tokens before quantising: every token predicts its own
-        actions = actions[:, None].expand(-1, source.shape[1])
-    predicted = head(source, actions)
     quantizer = model.quantizer
-    if not bool(quantizer.initialised):
-        target = target.detach()
-        scale = target.var(dim=0).sum(-1).clamp(min=1e-6)  # per token
-        return token_average(model, (predicted - target).pow(2).sum(-1) / scale)
+    if not bool(one.any()) or not bool(quantizer.initialised):
+        return now.kl.new_zeros(())
+    predicted = head(now.quantized.vectors[one], batch.actions[one])
     if not hasattr(quantizer, "codebook"):
         raise ValueError(
             "the 'acdf' objective predicts codes over a VQ codebook; use "
