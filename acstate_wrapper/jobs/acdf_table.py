@@ -155,17 +155,17 @@ TABULAR_TRAIN = TrainConfig(
 """The neural runs on the tabular constructions: the encoder keeps training once
 quantising (``finetune_lr=1``) so that the bottleneck can merge what neither loss needs
 (the noise bit), as the exact analysis assumes. Measured on PeriodicCycles (K=3, 3,200
-samples): at the default KL weight and a frozen encoder both objectives keep 10 codes
-(every state split by the noise bit); at KL 0.01 both merge true states."""
+samples, AC-State): at the default KL weight and a frozen encoder it keeps 10 codes
+(every state split by the noise bit); at KL 0.01 it merges true states (6 codes, 82%)."""
 
 CART_ENV_ID = "ExoEnvs/PeriodicCart-v0"
 CART_KWARGS: dict[str, Any] = {"obs_type": "grid"}
 CART_SEED = 0
 CART_TRAIN = TrainConfig(max_k=10, bottleneck=BottleneckConfig(n_codes=64))
 """The trainer's defaults (the encoder frozen once quantising), K=10, 64 codes. With
-the encoder training on (``finetune_lr=1``) every KL weight tried merges true positions
-for both objectives (3,000 samples, 1,500 steps: KL 0.01 gives AC-State 4 codes, 18%
-accuracy, ACDF 5 codes, 23%; KL 0.002 gives 8 and 3 codes, 27% and 14%)."""
+the encoder training on (``finetune_lr=1``) every KL weight tried merged true positions
+(3,000 samples, 1,500 steps, AC-State: KL 0.01 gives 4 codes and 18% accuracy, KL 0.002
+8 codes and 27%)."""
 
 
 def chain_of(env: gym.Env, flip_prob: float) -> TabularChain:
