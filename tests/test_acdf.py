@@ -220,10 +220,11 @@ def test_acdf_objective_adds_the_latent_forward_loss():
     now, later = encode_pair(model, batch)
     forward = latent_forward_loss(model, now, later, batch)
     inverse = multi_step_inverse(model, batch)["inverse"]
-    evaluated = OBJECTIVES["acdf"](model, batch)
-    assert float(evaluated["inverse"]) == pytest.approx(float(inverse), rel=1e-5)
-    assert float(evaluated["forward"]) == pytest.approx(float(forward), rel=1e-5)
-    assert float(forward) > 0 and {"kl", "commitment"} <= set(terms)
+    with torch.no_grad():
+        evaluated = OBJECTIVES["acdf"](model, batch)
+    assert float(evaluated["inverse"]) == pytest.approx(float(inverse.detach()), rel=1e-5)
+    assert float(evaluated["forward"]) == pytest.approx(float(forward.detach()), rel=1e-5)
+    assert float(forward.detach()) > 0 and {"kl", "commitment"} <= set(terms)
     model.train()
     terms["forward"].backward()  # the forward term reaches the encoder through f(x_t)
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.encoder.parameters())
