@@ -34,7 +34,6 @@ Example:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -554,18 +553,3 @@ def _check_k(max_k: int) -> int:
     if isinstance(max_k, bool) or not isinstance(max_k, (int, np.integer)) or max_k < 1:
         raise ValueError(f"max_k must be a positive int, got {max_k!r}")
     return int(max_k)
-
-
-def horizons_text(ks: Sequence[int]) -> str:
-    """``[1, 2, 3, 5]`` -> ``"1-3, 5"``."""
-    parts, run = [], []
-    for k in ks:
-        if run and k == run[-1] + 1:
-            run.append(k)
-            continue
-        if run:
-            parts.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
-        run = [k]
-    if run:
-        parts.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
-    return ", ".join(parts)
