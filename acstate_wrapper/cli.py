@@ -32,6 +32,7 @@ DEFAULT_ENV_KWARGS = {"obs_type": "grid"}
 EXPLORE_ENV_ID = "ExoEnvs/ResetMaze-v0"
 EXPLORE_ENV_KWARGS = {"obs_type": "grid"}
 OBJECTIVE_NAMES = (
+    "acdf",
     "acstate",
     "autoencoder",
     "contrastive",

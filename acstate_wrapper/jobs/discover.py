@@ -8,6 +8,7 @@ report and plots.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import replace
@@ -22,6 +23,7 @@ from acstate_wrapper.data import Trajectory, collect_random
 from acstate_wrapper.ground_truth import GroundTruth, ground_truth_of
 from acstate_wrapper.jobs.plots import plot_code_map, plot_cooccurrence
 from acstate_wrapper.jobs.reports import DiscoveryReport, discovery_markdown
+from acstate_wrapper.markov_check import markov_check
 from acstate_wrapper.metrics import (
     DiscoveryMetrics,
     code_to_endo,
@@ -29,6 +31,7 @@ from acstate_wrapper.metrics import (
     evaluate_codes,
 )
 from acstate_wrapper.nn.model import ACStateModel
+from acstate_wrapper.planning.latent_mdp import LatentMDP
 from acstate_wrapper.run_folder import RUN_OUTPUTS, writes_folder
 from acstate_wrapper.training.objectives import get_objective
 from acstate_wrapper.training.trainer import TrainConfig, train
@@ -101,6 +104,30 @@ def collect_runs(
         progress=progress,
     )
     return env, trajectory, held_out
+
+
+def markov_summary(
+    model: ACStateModel,
+    train_traj: Trajectory,
+    test_traj: Trajectory,
+    train_codes: np.ndarray,
+    test_codes: np.ndarray,
+) -> dict[str, Any]:
+    """Whether the codes' latent MDP looks Markov on held-out data (no ground truth used):
+    the held-out transitions against the forward model counted on the training codes,
+    with a message that suggests ``--objective acdf`` when it does not."""
+    forward = LatentMDP.from_codes(
+        train_codes, train_traj.actions, model.n_codes, train_traj.n_actions
+    ).transition_probs()
+    found = markov_check(
+        test_codes,
+        test_traj.actions,
+        model.n_codes,
+        test_traj.n_actions,
+        forward_probs=forward,
+        valid=test_traj.horizon > 0,
+    )
+    return {**dataclasses.asdict(found), "message": found.message()}
 
 
 def dataset_runs(
@@ -179,7 +206,10 @@ def discover(
         best_step=result.best_step,
         memorised=result.memorised,
         history=result.history,
-        diagnosis={} if result.diagnosis is None else result.diagnosis.as_dict(),
+        diagnosis={
+            **({} if result.diagnosis is None else result.diagnosis.as_dict()),
+            "markov": markov_summary(result.model, trajectory, held_out, train_codes, test_codes),
+        },
     )
     if out is not None:
         write_outputs(

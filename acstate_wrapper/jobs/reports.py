@@ -101,6 +101,8 @@ def discovery_markdown(
         + ".",
         "",
     ]
+    if "markov" in report.diagnosis:
+        lines += [f"**Markov check:** {report.diagnosis['markov']['message']}", ""]
     return markdown_document(lines, figures)
 
 

@@ -13,7 +13,11 @@ encoder and bottleneck, so in the paper's tables only the objective differs:
 * ``autoencoder``: reconstruct ``x_t`` from ``f(x_t)`` (squared error);
 * ``forward``: predict ``x_{t+1}`` from ``f(x_t)`` and ``a_t`` (squared error);
 * ``contrastive``: temporal InfoNCE, ``f(x_t)`` against ``f(x_{t+k})`` among the batch;
-* ``simclr``: InfoNCE between two augmentations (shift, brightness) of ``x_t``.
+* ``simclr``: InfoNCE between two augmentations (shift, brightness) of ``x_t``;
+* ``acdf``: the multi-step inverse loss plus a latent forward loss,
+  ``-log P(f(x_{t+1}) | f(x_t), a_t)`` (Levine, Stone and Zhang, 2024): codes whose
+  counted transitions are not deterministic cost extra, which the inverse loss alone
+  does not see (:mod:`acstate_wrapper.exact_losses` has the tabular counterexamples).
 
 Before quantization the tile-token encoder gives one vector per tile ``[B, n_tiles, D]``;
 every loss is then computed per token and averaged with the selection gate's weights
@@ -21,7 +25,7 @@ every loss is then computed per token and averaged with the selection gate's wei
 
 Example:
     >>> sorted(OBJECTIVES)
-    ['acstate', 'autoencoder', 'contrastive', 'forward', 'one_step_inverse', 'simclr']
+    ['acdf', 'acstate', 'autoencoder', 'contrastive', 'forward', 'one_step_inverse', 'simclr']
     >>> get_objective("forward").head, get_objective("forward").max_k
     ('forward', 1)
 """
@@ -112,6 +116,47 @@ def simclr(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor]:
         k=batch.k,
     )
     return temporal_contrastive(model, views)
+
+
+def acdf(model: ACStateModel, batch: PairBatch) -> dict[str, torch.Tensor]:
+    """Multi-step inverse loss plus the latent forward loss on the batch's ``k = 1`` pairs.
+
+    The trainer sums both terms; it validates (keeps the best checkpoint, stops early,
+    watches for memorisation) on ``"inverse"`` as for AC-State: the forward term's scale
+    changes when quantisation starts, so a sum would not compare across training.
+
+    The forward loss is the cross-entropy of the next code under the head's distribution
+    over the codebook (:meth:`LatentForwardHead.code_logits`), once quantising: before
+    there are no codes, and the warm-up is AC-State's (a forward term on the continuous
+    features there kept the inverse loss from falling on NineMaze in 200 steps, and an
+    unweighted per-tile one kept the tile gate from settling on PeriodicCart). Both ends
+    share the encoder and bottleneck; the gradient reaches the encoder through ``f(x_t)``
+    only, so it shapes the codes when the encoder trains on (``finetune_lr > 0``).
+    """
+    now, later = encode_pair(model, batch)
+    logits = model.inverse_logits(now.quantized.vectors, later.quantized.vectors, batch.k)
+    inverse = inverse_nll(model, logits, batch.actions)
+    forward = latent_forward_loss(model, now, later, batch)
+    return {"inverse": inverse, "forward": forward, **bottleneck_terms(now, later)}
+
+
+def latent_forward_loss(
+    model: ACStateModel, now: Encoded, later: Encoded, batch: PairBatch
+) -> torch.Tensor:
+    """``-log P(f(x_{t+1}) | f(x_t), a_t)`` over the pairs with ``k = 1`` (0 if none)."""
+    head = _head(model, "latent_forward")
+    one = batch.k == 1
+    quantizer = model.quantizer
+    if not bool(one.any()) or not bool(quantizer.initialised):
+        return now.kl.new_zeros(())
+    predicted = head(now.quantized.vectors[one], batch.actions[one])
+    if not hasattr(quantizer, "codebook"):
+        raise ValueError(
+            "the 'acdf' objective predicts codes over a VQ codebook; use "
+            "BottleneckConfig(quantizer='vq')"
+        )
+    codes = later.quantized.codes[one]
+    return F.cross_entropy(head.code_logits(predicted, quantizer.codebook), codes)
 
 
 def bottleneck_terms(now: Encoded, later: Encoded) -> dict[str, torch.Tensor]:
@@ -302,6 +347,12 @@ OBJECTIVES: dict[str, ObjectiveSpec] = {
         label="SimCLR",
         reads_observations=True,
         main_loss="contrastive",
+    ),
+    "acdf": ObjectiveSpec(
+        acdf,
+        "multi-step inverse plus latent forward model (ACDF)",
+        head="latent_forward",
+        label="ACDF",
     ),
 }
 """Objectives by name, selectable in :class:`~acstate_wrapper.training.TrainConfig`."""

@@ -19,6 +19,8 @@ is adding one entry.
   held-out DDE when each objective's encoder drives the planner.
 * ``codes``: the number-of-codes ablation (paper, Table 3): AC-State's planned
   exploration with 50, 60, 70 and 80 codes.
+* ``acdf``: AC-State against ACDF (Levine et al., 2024) on the tabular counterexamples
+  (exact population losses over every partition, and sampled data) and ``PeriodicCart-v0``.
 * ``samples``: the exploration progress (paper, Table 4): states explored and codes used
   after each refit of one AC-State run.
 
@@ -28,7 +30,7 @@ AC-State's exploration at 80 codes serves ``codes``, ``samples`` and the AC-Stat
 
 Example:
     >>> sorted(TABLES)
-    ['arm', 'codes', 'housenav', 'mazes', 'samples']
+    ['acdf', 'arm', 'codes', 'housenav', 'mazes', 'samples']
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+from acstate_wrapper.jobs.tables.acdf import acdf_table
 from acstate_wrapper.jobs.tables.arm import arm_table
 from acstate_wrapper.jobs.tables.house import house_table
 from acstate_wrapper.jobs.tables.mazes import _EXPLORATIONS, codes_table, mazes_table, samples_table
@@ -45,6 +48,7 @@ DEFAULT_OUT = Path("runs/bench")
 
 
 TABLES: dict[str, Table] = {
+    "acdf": Table("AC-State vs ACDF: tabular counterexamples (exact) and the cart", acdf_table),
     "arm": Table("robot arm: reconstruction error, accuracy, DDE per method", arm_table),
     "housenav": Table(
         "house navigation: viewpoint and exo-noise-ignoring accuracy, parsimony, DDE",
