@@ -29,7 +29,7 @@ import numpy as np
 
 from exo_envs.grid import reachable_states
 from exo_envs.validation import check_int
-from exo_envs.viewer import HumanViewer
+from exo_envs.viewer import HumanViewer, key_bindings
 
 ObsType = TypeVar("ObsType")
 
@@ -158,6 +158,11 @@ class ExoBMDPEnv(gym.Env[ObsType, np.int64], Generic[ObsType]):
                 f" ({self.action_names()}), got {action}"
             )
         return int(action)
+
+    def get_keys_to_action(self) -> dict[tuple[int, ...], int]:
+        """Keys for :func:`gymnasium.utils.play.play`: the digit keys 0-9 for the first ten
+        actions (envs whose actions are moves bind the arrows instead)."""
+        return key_bindings({f"K_{i}": i for i in range(min(10, int(self.action_space.n)))})
 
     def action_names(self) -> list[str]:
         """Human-readable names of the actions, index by index."""

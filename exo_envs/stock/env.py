@@ -208,10 +208,8 @@ class StockExoEnv(ExoBMDPEnv[np.ndarray]):
         MiniGrid: arrows turn and go forward, P pick up, O drop, T toggle, Enter done)."""
         family = next((name for name in STOCK_KEYS if self.stock_id.startswith(name)), None)
         if family is None:
-            keys = {f"K_{i}": i for i in range(min(10, int(self.action_space.n)))}
-        else:
-            keys = STOCK_KEYS[family]
-        return key_bindings(keys)
+            return super().get_keys_to_action()
+        return key_bindings(STOCK_KEYS[family])
 
     # ------------------------------------------------------------ ground truth
     @property
