@@ -93,6 +93,8 @@ __all__ = [
 ]
 
 
+# the same as exo_envs.lazy.lazy_exports, written out: importing exo_envs here would make
+# ``import acstate_wrapper`` import gymnasium (5 ms -> ~150 ms)
 def __getattr__(name: str) -> Any:
     if name in _LAZY:
         import importlib

@@ -21,6 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS: list[tuple[str, int, str]] = [
     ("exo_envs.validation", 0, "exo_envs.validation"),
     ("exo_envs.grid", 0, "exo_envs.grid"),
+    ("exo_envs.lazy", 0, "exo_envs.lazy"),
     ("exo_envs.viewer", 0, "exo_envs.viewer"),
     ("exo_envs.core", 1, "exo_envs.core"),
     ("exo_envs", 2, "exo_envs.<family>"),  # maze/, arm/, house/, noise/, ...: one unit each

@@ -13,7 +13,9 @@ The modules load on first use (PEP 562): ``import exo_envs.noise`` imports no cv
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from exo_envs.lazy import lazy_exports
 
 if TYPE_CHECKING:
     from exo_envs.noise.background import Background, BackgroundConfig
@@ -67,15 +69,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        import importlib
-
-        value = getattr(importlib.import_module(_LAZY[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'exo_envs.noise' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY, globals())
