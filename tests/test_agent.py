@@ -219,6 +219,6 @@ def test_bad_input_gives_clear_errors():
         agent.learn(gym.make("ExoEnvs/ResetMaze-v0", obs_type="grid", num_exo=1), 10)
     with pytest.raises(ValueError, match="exploration"):
         agent.learn(env, 10, exploration="curious")
-    small = TabularPlannerAgent(MiscountedEncoder(encoder, n_codes=10), 4)
+    small = TabularPlannerAgent(MiscountedEncoder(encoder, n_codes=10), 4, seed=0)
     with pytest.raises(ValueError, match="n_codes does not match"):
-        small.learn(env, 50)
+        small.learn(env, 500)  # a walk this long leaves the first ten cells
