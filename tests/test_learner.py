@@ -300,3 +300,22 @@ def test_diagnosis_problems_from_hand_values():
     unsettled = TrainDiagnosis(0.4, float(np.log(4)), 0.6, memorised=True)
     assert [p.split(" ")[1] for p in unsettled.problems] == ["tile", "held-out"]
     assert TrainDiagnosis(None, 1.0, None, memorised=False).problems == []
+
+
+def test_discovery_records_the_training_settings_and_versions(tmp_path):
+    config = TrainConfig(steps=60, batch_size=32, max_k=4, eval_every=20, num_threads=1)
+    discover(
+        "ExoEnvs/NineMaze-v0",
+        samples=300,
+        env_kwargs={"obs_type": "grid", "num_exo": 1},
+        config=config,
+        out=tmp_path,
+        eval_samples=100,
+        progress=False,
+    )
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    saved = json.loads((tmp_path / "encoder" / "config.json").read_text())["extra"]
+    for run in (metrics["run"], saved["run"]):
+        assert run["train_config"]["steps"] == 60 and run["train_config"]["max_k"] == 4
+        assert run["versions"]["torch"].split("+")[0] == torch.__version__.split("+")[0]
+        assert run["versions"]["gymnasium"] == gym.__version__

@@ -22,7 +22,7 @@ from acstate_wrapper.checkpoint import save_model
 from acstate_wrapper.data import Trajectory, collect_random
 from acstate_wrapper.ground_truth import GroundTruth, ground_truth_of
 from acstate_wrapper.jobs.plots import plot_code_map, plot_cooccurrence
-from acstate_wrapper.jobs.reports import DiscoveryReport, discovery_markdown
+from acstate_wrapper.jobs.reports import DiscoveryReport, discovery_markdown, run_record
 from acstate_wrapper.markov_check import markov_check
 from acstate_wrapper.metrics import (
     DiscoveryMetrics,
@@ -206,6 +206,7 @@ def discover(
         best_step=result.best_step,
         memorised=result.memorised,
         history=result.history,
+        run=run_record(config),
         diagnosis={
             **({} if result.diagnosis is None else result.diagnosis.as_dict()),
             "markov": markov_summary(result.model, trajectory, held_out, train_codes, test_codes),
@@ -240,6 +241,7 @@ def write_outputs(
             "objective": report.objective,
             "samples": report.samples,
             "seed": report.seed,
+            "run": report.run,
         },
     )
     (out / "metrics.json").write_text(json.dumps(report.as_dict(), indent=2))

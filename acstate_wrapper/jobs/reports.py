@@ -17,6 +17,28 @@ if TYPE_CHECKING:
     from acstate_wrapper.jobs.planning_trials import PlanningResult
 
 
+RECORDED_PACKAGES = ("acstate", "torch", "gymnasium", "numpy", "stable-baselines3")
+
+
+def package_versions() -> dict[str, str | None]:
+    """Installed versions of the packages a run's figures depend on (None: not installed)."""
+    from importlib import metadata
+
+    versions: dict[str, str | None] = {}
+    for name in RECORDED_PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
+def run_record(config: Any) -> dict[str, Any]:
+    """What reproduces a run besides the env and seed: every training setting (a
+    :class:`~acstate_wrapper.training.TrainConfig` as a dict) and the package versions."""
+    return {"train_config": asdict(config), "versions": package_versions()}
+
+
 def markdown_document(lines: list[str], figures: tuple[str, ...] | list[str] = ()) -> str:
     """``lines`` then one image link per figure file, as one Markdown document."""
     return "\n".join([*lines, *[f"![{name}]({name})" for name in figures], ""])
@@ -38,6 +60,8 @@ class DiscoveryReport:
     memorised: bool
     objective: str = "acstate"
     history: list[dict[str, float]] = field(default_factory=list)
+    run: dict[str, Any] = field(default_factory=dict)
+    """:func:`run_record`: the full training configuration and the package versions."""
     diagnosis: dict[str, Any] = field(default_factory=dict)
     """:class:`~acstate_wrapper.training.evaluation.TrainDiagnosis` as a dict, with its
     ``problems``: what says, without ground truth, that the codes are not to be trusted."""
