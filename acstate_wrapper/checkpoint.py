@@ -100,7 +100,7 @@ def save_model(
         TypeError: ``extra`` is not JSON-serialisable.
     """
     model_section = json.loads(json.dumps(asdict(model.config)))
-    state = {name: tensor.detach().contiguous() for name, tensor in model.state_dict().items()}
+    state = {name: t.detach().cpu().contiguous() for name, t in model.state_dict().items()}
     with atomic_folder(folder, owned=(WEIGHTS_FILE, CONFIG_FILE)) as staged:
         embedded = {MODEL_METADATA: _canonical(model_section).decode()}
         save_file(state, str(staged / WEIGHTS_FILE), metadata=embedded)

@@ -15,6 +15,7 @@ import exo_envs  # noqa: F401
 from acstate_wrapper.checkpoint import CheckpointError, load_model, model_digest, save_model
 from acstate_wrapper.data import Trajectory, collect_random, sample_pairs, segment_horizon
 from acstate_wrapper.jobs.discover import discover, score
+from acstate_wrapper.metrics import evaluate_codes
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.nn.encoders import MIN_TOKEN_WEIGHT, EncoderConfig, default_encoder_kind
 from acstate_wrapper.training import pairs
@@ -319,3 +320,37 @@ def test_discovery_records_the_training_settings_and_versions(tmp_path):
         assert run["train_config"]["steps"] == 60 and run["train_config"]["max_k"] == 4
         assert run["versions"]["torch"].split("+")[0] == torch.__version__.split("+")[0]
         assert run["versions"]["gymnasium"] == gym.__version__
+
+
+def test_device_option_is_checked_and_cpu_training_matches_auto_here():
+    with pytest.raises(ValueError, match="device must be"):
+        TrainConfig(device="tpu")
+    env = gym.make("ExoEnvs/NineMaze-v0", obs_type="grid", num_exo=1)
+    trajectory = collect_random(env, 400, seed=0, progress=False)
+    config = TrainConfig(steps=80, batch_size=32, max_k=4, eval_every=40, num_threads=1)
+    codes = []
+    for device in ("cpu", "auto"):
+        model = train(trajectory, dataclasses.replace(config, device=device), progress=False).model
+        codes.append(model.encode(trajectory.observations))
+    assert np.array_equal(codes[0], codes[1])  # "auto" is the CPU on a machine without CUDA
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_training_on_cuda_gives_the_codes_of_the_cpu():
+    env = gym.make("ExoEnvs/NineMaze-v0", obs_type="grid", num_exo=1)
+    trajectory = collect_random(env, 600, seed=0, progress=False)
+    config = TrainConfig(steps=200, batch_size=64, max_k=4, eval_every=50, num_threads=1)
+    on = {
+        device: train(trajectory, dataclasses.replace(config, device=device), progress=False)
+        for device in ("cpu", "cuda")
+    }
+    assert on["cuda"].model.device.type == "cuda"
+    held_out = collect_random(env, 300, seed=1, progress=False)
+    accuracy = {}
+    for device, result in on.items():
+        codes = result.model.encode(held_out.observations)  # numpy from either device
+        endo = held_out.endo_states
+        accuracy[device] = evaluate_codes(codes, endo, codes, endo, held_out.actions).accuracy
+    # floating-point sums differ between devices; the quality of the partition must not
+    assert accuracy["cuda"] >= accuracy["cpu"] - 0.01

@@ -188,7 +188,7 @@ class VectorQuantizer(nn.Module):
 def _passthrough(z: torch.Tensor) -> Quantized:
     """Before quantization starts: vectors unchanged, code 0, no commitment."""
     shape = z.shape[:-1]
-    return Quantized(z, torch.zeros(shape, dtype=torch.long), z.new_zeros(shape))
+    return Quantized(z, torch.zeros(shape, dtype=torch.long, device=z.device), z.new_zeros(shape))
 
 
 def _kmeans_pp_seeds(z: torch.Tensor, k: int) -> torch.Tensor:

@@ -106,6 +106,7 @@ class CodeMemo:
                 rows = list(fresh.values())
                 with torch.inference_mode():
                     batch = torch.from_numpy(np.ascontiguousarray(observations[rows]))
+                    batch = batch.to(self.model.device)
                     new = self.model.forward_encode(batch).quantized.codes.tolist()
                 found = dict(zip(fresh, new, strict=True))
             self.misses += len(fresh)

@@ -112,6 +112,11 @@ class ACStateModel(nn.Module):
         return isinstance(self.encoder, TileTokenEncoder)
 
     @property
+    def device(self) -> torch.device:
+        """Where the model's parameters live (inputs are moved there)."""
+        return self.inverse_head[0].weight.device
+
+    @property
     def per_token(self) -> bool:
         """Whether encoding yields one vector per tile, ``[B, n_tiles, D]`` (a tile-token
         encoder before quantization, while the selection gate is still moving), rather
@@ -173,7 +178,9 @@ class ACStateModel(nn.Module):
         was_training = self.training
         self.eval()
         codes = [
-            self.forward_encode(torch.from_numpy(observations[i : i + batch_size])).quantized.codes
+            self.forward_encode(
+                torch.from_numpy(observations[i : i + batch_size]).to(self.device)
+            ).quantized.codes.cpu()
             for i in range(0, len(observations), batch_size)
         ]
         self.train(was_training)

@@ -188,7 +188,7 @@ def info_nce(model: ACStateModel, first: torch.Tensor, second: torch.Tensor) -> 
         a, b = a.unsqueeze(1), b.unsqueeze(1)
     logits = torch.einsum("bnd,cnd->nbc", a, b) / CONTRASTIVE_TEMPERATURE  # [n, B, B]
     n_tokens, rows = logits.shape[:2]
-    targets = torch.arange(rows).repeat(n_tokens)
+    targets = torch.arange(rows, device=logits.device).repeat(n_tokens)
     per_row = 0.5 * (
         F.cross_entropy(logits.reshape(-1, rows), targets, reduction="none")
         + F.cross_entropy(logits.transpose(1, 2).reshape(-1, rows), targets, reduction="none")
@@ -214,11 +214,12 @@ def augment(obs: torch.Tensor, low: float, high: float) -> torch.Tensor:
             f"{tuple(obs.shape[1:])}; use the 'contrastive' objective for vectors"
         )
     batch, height, width = obs.shape[:3]
-    shift = torch.randint(-AUGMENT_SHIFT, AUGMENT_SHIFT + 1, (2, batch, 1))
-    rows = (torch.arange(height) + shift[0]).clamp(0, height - 1)
-    cols = (torch.arange(width) + shift[1]).clamp(0, width - 1)
-    x = obs.float()[torch.arange(batch)[:, None, None], rows[:, :, None], cols[:, None, :]]
-    jitter = (torch.rand(2, batch) * 2 - 1) * AUGMENT_BRIGHTNESS
+    shift = torch.randint(-AUGMENT_SHIFT, AUGMENT_SHIFT + 1, (2, batch, 1)).to(obs.device)
+    rows = (torch.arange(height, device=obs.device) + shift[0]).clamp(0, height - 1)
+    cols = (torch.arange(width, device=obs.device) + shift[1]).clamp(0, width - 1)
+    picked = torch.arange(batch, device=obs.device)[:, None, None]
+    x = obs.float()[picked, rows[:, :, None], cols[:, None, :]]
+    jitter = (torch.rand(2, batch) * 2 - 1).to(obs.device) * AUGMENT_BRIGHTNESS
     view = (batch,) + (1,) * (obs.dim() - 1)
     x = x * (1 + jitter[0].view(view)) + jitter[1].view(view) * (high - low)
     return x.clamp(low, high)

@@ -24,7 +24,7 @@ class PairSource:
     """
 
     def __init__(self, part: Trajectory, model: ACStateModel, cache: bool) -> None:
-        self.part = part
+        self.part, self.device = part, model.device
         self.inputs = prepared_inputs(model, part.observations) if cache else None
 
     def batch(self, t: np.ndarray, k: np.ndarray) -> PairBatch:
@@ -34,10 +34,10 @@ class PairSource:
         else:
             now, later = self.inputs[t], self.inputs[t + k]
         return PairBatch(
-            now=now,
-            later=later,
-            actions=torch.from_numpy(self.part.actions[t]),
-            k=torch.from_numpy(k),
+            now=now.to(self.device),
+            later=later.to(self.device),
+            actions=torch.from_numpy(self.part.actions[t]).to(self.device),
+            k=torch.from_numpy(k).to(self.device),
             prepared=self.prepared,
         )
 
@@ -58,7 +58,7 @@ class PairSource:
         steps = eligible_steps(self.part)
         index = steps[np.linspace(0, len(steps) - 1, min(n_sample, len(steps))).astype(np.int64)]
         if self.inputs is None or raw:
-            return torch.from_numpy(self.part.observations[index])
+            return torch.from_numpy(self.part.observations[index]).to(self.device)
         return self.inputs[index]
 
     @property
@@ -72,11 +72,13 @@ def prepared_inputs(
     model: ACStateModel, observations: np.ndarray, chunk: int = 256
 ) -> torch.Tensor | None:
     """``model.encoder.prepared`` of every observation, or None if over the budget."""
-    first = model.encoder.prepared(torch.from_numpy(observations[:1]))
+    first = model.encoder.prepared(torch.from_numpy(observations[:1]).to(model.device))
     if first.numel() * first.element_size() * len(observations) > PREPARED_CACHE_BYTES:
         return None
-    inputs = torch.empty((len(observations), *first.shape[1:]), dtype=first.dtype)
+    inputs = torch.empty(
+        (len(observations), *first.shape[1:]), dtype=first.dtype, device=first.device
+    )
     for start in range(0, len(observations), chunk):
-        rows = torch.from_numpy(observations[start : start + chunk])
+        rows = torch.from_numpy(observations[start : start + chunk]).to(model.device)
         inputs[start : start + chunk] = model.encoder.prepared(rows)
     return inputs

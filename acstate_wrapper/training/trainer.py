@@ -25,6 +25,7 @@ from tqdm.auto import tqdm
 
 from acstate_wrapper.data import Trajectory, eligible_steps
 from acstate_wrapper.nn.bottleneck import BottleneckConfig, codebook_stats
+from acstate_wrapper.nn.device import check_device_name, resolve_device
 from acstate_wrapper.nn.encoders import EncoderConfig
 from acstate_wrapper.nn.model import ACStateModel, ModelConfig
 from acstate_wrapper.training.evaluation import (
@@ -95,6 +96,8 @@ class TrainConfig:
         memorisation_gap: held-out minus training loss (nats) that triggers a warning.
         seed: seeds torch and the pair sampler.
         num_threads: torch CPU threads; None uses :func:`default_num_threads`.
+        device: ``"auto"`` (CUDA, then MPS, then CPU), ``"cpu"``, ``"cuda"``,
+            ``"cuda:N"`` or ``"mps"``; the trained model is returned on it.
         encoder: encoder architecture.
         bottleneck: bottleneck settings.
     """
@@ -121,6 +124,7 @@ class TrainConfig:
     memorisation_gap: float = 0.5
     seed: int = 0
     num_threads: int | None = None
+    device: str = "auto"
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     bottleneck: BottleneckConfig = field(default_factory=BottleneckConfig)
 
@@ -137,6 +141,7 @@ class TrainConfig:
         check_int(self.seed, "seed", 0)
         if self.num_threads is not None:
             check_int(self.num_threads, "num_threads", 1)
+        check_device_name(self.device)
         for name in ("lr", "kl_weight", "commitment_weight", "finetune_lr", "merge_tolerance"):
             check_float(getattr(self, name), name, 0.0)
         for name in ("kl_warmup", "quantize_after", "short_k_fraction", "settle"):
@@ -283,7 +288,7 @@ class Trainer:
                 f"warm-start model expects observations {model.config.obs_shape}, the "
                 f"trajectory has {trajectory.obs_shape}"
             )
-        self.model = model.train()
+        self.model = model.to(resolve_device(config.device)).train()
         self.optimiser = _optimiser(model, config.lr)
         cache = not self.objective.reads_observations
         self.train_pairs = PairSource(train_part, model, cache)
