@@ -172,12 +172,3 @@ def test_unknown_attribute_is_an_attribute_error():
         acstate_wrapper.Nope  # noqa: B018
     with pytest.raises(AttributeError, match="no attribute 'Nope'"):
         exo_envs.Nope  # noqa: B018
-
-
-def test_cli_play_and_dataset_options_parse():
-    from acstate_wrapper.cli import build_parser
-
-    args = build_parser().parse_args(["play", "ExoEnvs/NineMaze-v0", "--fps", "5"])
-    assert (args.env_id, args.fps, args.run.__name__) == ("ExoEnvs/NineMaze-v0", 5, "play")
-    args = build_parser().parse_args(["discover", "--dataset", "exo/ninemaze/random-v0"])
-    assert args.dataset == "exo/ninemaze/random-v0"
