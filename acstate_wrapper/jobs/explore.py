@@ -172,7 +172,8 @@ def explore(
     bar.close()
     assert model is not None
     explored = recorder.trajectory()
-    num_states = ground_truth_of(env).num_states or 0
+    truth = ground_truth_of(env)
+    num_states = truth.num_states or 0
     visits = (
         np.bincount(explored.endo_states, minlength=num_states)
         if (explored.endo_states is not None)
@@ -184,7 +185,7 @@ def explore(
             _seek_block(env, recorder, model, mdp, config, rng, config.eval_samples, timings)
         else:
             _random_block(env, recorder, rng, config.eval_samples, timings)
-        metrics = _held_out_metrics(model, recorder, config.samples, env)
+        metrics = _held_out_metrics(model, recorder, config.samples, truth.transition_table)
     report = ExploreReport(
         env_id=env_id,
         env_kwargs=dict(env_kwargs or {}),
@@ -307,7 +308,7 @@ def _explored_curve(
 
 
 def _held_out_metrics(
-    model: ACStateModel, recorder: TrajectoryRecorder, cut: int, env: gym.Env
+    model: ACStateModel, recorder: TrajectoryRecorder, cut: int, table: np.ndarray | None
 ) -> DiscoveryMetrics | None:
     """Metrics on the block after ``cut``, codes mapped to states on the block before."""
     explored, held_out = recorder.trajectory(0, cut), recorder.trajectory(cut)
@@ -319,7 +320,7 @@ def _held_out_metrics(
         model.encode(held_out.observations),
         held_out.endo_states,
         held_out.actions,
-        ground_truth_of(env).transition_table,
+        table,
     )
 
 

@@ -108,14 +108,15 @@ def discovery_markdown(
         report.table(),
         "",
     ]
-    if report.train_metrics is not None:
-        lines += [
-            f"Training-block accuracy {100 * report.train_metrics.accuracy:.2f}% (for "
-            "comparison); ",
-        ]
+    train = report.train_metrics
     lines += [
-        f"best checkpoint at step {report.best_step}; memorisation warning: {report.memorised}; "
-        f"{mapped_codes} codes mapped to states.",
+        (
+            ""
+            if train is None
+            else f"Training-block accuracy {100 * train.accuracy:.2f}% (for comparison); "
+        )
+        + f"best checkpoint at step {report.best_step}; memorisation warning: "
+        f"{report.memorised}; {mapped_codes} codes mapped to states.",
         "",
     ]
     problems = report.diagnosis.get("problems", [])

@@ -65,23 +65,28 @@ class TrainDiagnosis:
     @property
     def problems(self) -> list[str]:
         """One sentence per problem found; empty when nothing looks wrong."""
-        found = []
+        return list(self.problems_by_kind.values())
+
+    @property
+    def problems_by_kind(self) -> dict[str, str]:
+        """:attr:`problems` keyed by kind: ``"chance"``, ``"gate"``, ``"memorised"``."""
+        found = {}
         loss, chance = self.short_horizon_loss, self.chance_loss
         if loss is not None and chance - loss < MIN_ACTION_INFORMATION * chance:
-            found.append(
+            found["chance"] = (
                 f"the codes predict the agent's actions hardly better than chance on held-out "
                 f"data (inverse loss {loss:.3f} nats at short horizons, chance "
                 f"{chance:.3f}): the encoder may follow exogenous noise (a distractor's "
                 "tile, say) rather than the agent; collect more samples"
             )
         if self.gate_weight is not None and self.gate_weight < GATE_SETTLED:
-            found.append(
+            found["gate"] = (
                 f"the tile selection gate has not settled (largest weight "
                 f"{self.gate_weight:.2f} < {GATE_SETTLED}): the code may mix tiles; train "
                 "longer or collect more samples"
             )
         if self.memorised:
-            found.append(
+            found["memorised"] = (
                 "the held-out loss pulled away from the training loss (memorisation): "
                 "codes may be time stamps; collect more samples"
             )

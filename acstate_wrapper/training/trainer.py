@@ -366,8 +366,8 @@ class Trainer:
             gate_weight=float(model.encoder.token_weights().max()) if model.tokenised else None,
             memorised=self.memorisation.memorised,
         )
-        for problem in diagnosis.problems:
-            if "memorisation" not in problem:  # the monitor has warned already
+        for kind, problem in diagnosis.problems_by_kind.items():
+            if kind != "memorised":  # the memorisation monitor has warned already
                 warnings.warn(DiscoveryWarning(problem), stacklevel=4)
         return diagnosis
 
