@@ -167,6 +167,13 @@ def _check_levels(value: Any, name: str) -> tuple[int, ...]:
     return levels
 
 
+def _check_channels(value: Any, name: str) -> tuple[int, int, int, int]:
+    if not isinstance(value, list) or len(value) != 4:
+        raise ValueError(f"{name} must be a list of 4 positive ints, got {value!r}")
+    c1, c2, c3, c4 = (check_int(v, f"{name}[{i}]", 1, 1024) for i, v in enumerate(value))
+    return c1, c2, c3, c4
+
+
 def _encoder_config(raw: Any) -> EncoderConfig:
     raw = _section(raw, "model.encoder", EncoderConfig)
     d, f = EncoderConfig(), "model.encoder"
@@ -180,6 +187,7 @@ def _encoder_config(raw: Any) -> EncoderConfig:
         mixer_depth=_get(raw, f, "mixer_depth", check_int, d.mixer_depth, 0, 64),
         token_mixing=_get(raw, f, "token_mixing", _check_bool, d.token_mixing),
         cnn_input=_get(raw, f, "cnn_input", check_int, d.cnn_input, 16, 4096),
+        cnn_channels=_get(raw, f, "cnn_channels", _check_channels, d.cnn_channels),
     )
 
 
@@ -243,6 +251,7 @@ def parameter_bound(config: ModelConfig) -> int:
     width = max(
         enc.hidden, enc.out_dim, enc.token_dim, config.head_hidden, config.k_embedding,
         2 * neck.latent_dim + config.k_embedding, config.n_actions, 64,
+        4 * max(enc.cnn_channels),
     )  # fmt: skip
     mixing = 4 * n_tiles * n_tiles * enc.mixer_depth if enc.token_mixing else 0
     return (
@@ -365,6 +374,11 @@ def _is_hex(text: str) -> bool:
     return all(c in "0123456789abcdef" for c in text)
 
 
+ADDED_BUFFERS = ("quantizer.alias",)
+"""Buffers newer than the checkpoint format: a file without them loads with their
+defaults (no merged codes; see ``VectorQuantizer._load_from_state_dict``)."""
+
+
 def load_model(folder: str | Path) -> ACStateModel:
     """Rebuild a model saved by :func:`save_model`, in evaluation mode.
 
@@ -423,7 +437,7 @@ def load_model(folder: str | Path) -> ACStateModel:
             f"{WEIGHTS_FILE} (edited and re-signed?); the weights would be read with another "
             "architecture or scaling. Restore the file, or retrain and save again"
         )
-    missing = sorted(set(expected) - set(state))
+    missing = sorted(set(expected) - set(state) - set(ADDED_BUFFERS))
     unexpected = sorted(set(state) - set(expected))
     wrong = [
         f"{name}: file {tuple(state[name].shape)} {state[name].dtype} vs model "

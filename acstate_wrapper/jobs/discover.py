@@ -34,7 +34,7 @@ from acstate_wrapper.nn.model import ACStateModel
 from acstate_wrapper.planning.latent_mdp import LatentMDP
 from acstate_wrapper.run_folder import RUN_OUTPUTS, writes_folder
 from acstate_wrapper.training.objectives import get_objective
-from acstate_wrapper.training.trainer import TrainConfig, train
+from acstate_wrapper.training.trainer import TrainConfig, TrainResult, train
 
 HELD_OUT_SEED_OFFSET = 10_000
 
@@ -130,6 +130,16 @@ def markov_summary(
     return {**dataclasses.asdict(found), "message": found.message()}
 
 
+def codebook_record(result: TrainResult) -> dict[str, Any]:
+    """The codebook's size and what the final merge test did, for the report."""
+    merge = result.merge
+    return {
+        "size": result.codebook_size,
+        "codes_before_merge": None if merge is None else merge.codes_before,
+        "codes_after_merge": None if merge is None else merge.codes_after,
+    }
+
+
 def dataset_runs(
     dataset: str | Path,
     env_id: str | None,
@@ -207,6 +217,7 @@ def discover(
         memorised=result.memorised,
         history=result.history,
         run=run_record(config),
+        codebook=codebook_record(result),
         diagnosis={
             **({} if result.diagnosis is None else result.diagnosis.as_dict()),
             "markov": markov_summary(result.model, trajectory, held_out, train_codes, test_codes),

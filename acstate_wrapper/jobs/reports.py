@@ -65,6 +65,9 @@ class DiscoveryReport:
     diagnosis: dict[str, Any] = field(default_factory=dict)
     """:class:`~acstate_wrapper.training.evaluation.TrainDiagnosis` as a dict, with its
     ``problems``: what says, without ground truth, that the codes are not to be trusted."""
+    codebook: dict[str, Any] = field(default_factory=dict)
+    """The capacity chosen from the data: ``size`` (codes the codebook grew to) and
+    ``codes_before_merge`` / ``codes_after_merge`` (the final merge test's)."""
 
     def as_dict(self) -> dict[str, Any]:
         data = asdict(self)
@@ -119,6 +122,15 @@ def discovery_markdown(
         f"{report.memorised}; {mapped_codes} codes mapped to states.",
         "",
     ]
+    if report.codebook:
+        book = report.codebook
+        merged = (
+            ""
+            if book.get("codes_after_merge") is None
+            else f"; merging the codes the inverse model cannot tell apart took the codes "
+            f"in use from {book['codes_before_merge']} to {book['codes_after_merge']}"
+        )
+        lines += [f"Codebook of {book['size']} codes (grown to fit the data){merged}.", ""]
     problems = report.diagnosis.get("problems", [])
     lines += [
         "**Self-diagnosis** (no ground truth used): "

@@ -91,6 +91,11 @@ class VectorQuantizer(nn.Module):
     The codebook then starts from k-means on those features. Codes closer together than
     the bottleneck's noise carry no information the inverse model can use, so
     :meth:`merge_close` parks all but one of them; this keeps one code per state.
+
+    Codes further apart that the inverse model still cannot tell apart (one state split
+    by exogenous noise) are merged by :meth:`merge`: the ``alias`` buffer maps each
+    code vector to the code it reports, so a merged code's observations keep their
+    nearest vector but take the id and vector of the code they merged into.
     """
 
     PARKED = 1e6
@@ -102,18 +107,29 @@ class VectorQuantizer(nn.Module):
         self.register_buffer("cluster_size", torch.zeros(n_codes))
         self.register_buffer("embed_sum", torch.zeros(n_codes, dim))
         self.register_buffer("initialised", torch.tensor(False))
+        self.register_buffer("alias", torch.arange(n_codes))
         self.restarts_enabled = False
 
-    def assign(self, z: torch.Tensor) -> torch.Tensor:
-        """Nearest code id for each row of ``z``."""
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs) -> None:
+        """States saved before codes could merge have no ``alias``: no code merged."""
+        state_dict.setdefault(prefix + "alias", torch.arange(self.n_codes))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+    def nearest(self, z: torch.Tensor) -> torch.Tensor:
+        """Index of the nearest code vector for each row of ``z`` (before aliasing)."""
         return torch.cdist(z, self.codebook).argmin(dim=1)
+
+    def assign(self, z: torch.Tensor) -> torch.Tensor:
+        """Code id for each row of ``z``: its nearest vector's, after merges."""
+        return self.alias[self.nearest(z)]
 
     def forward(self, z: torch.Tensor) -> Quantized:
         if not bool(self.initialised):
             return _passthrough(z)
-        codes = self.assign(z.detach())
+        nearest = self.nearest(z.detach())
         if self.training:
-            self._ema_update(z.detach(), codes)
+            self._ema_update(z.detach(), nearest)
+        codes = self.alias[nearest]
         quantized = self.codebook[codes]
         commitment = (z - quantized.detach()).pow(2).mean(-1)
         return Quantized(z + (quantized - z).detach(), codes, commitment)
@@ -133,6 +149,7 @@ class VectorQuantizer(nn.Module):
         self.codebook.copy_(centres)
         self.cluster_size.copy_(share)
         self.embed_sum.copy_(centres * share[:, None])
+        self.alias.copy_(torch.arange(self.n_codes, device=self.alias.device))
         self.initialised.fill_(True)
 
     @torch.no_grad()
@@ -142,28 +159,40 @@ class VectorQuantizer(nn.Module):
         self.codebook.zero_()
         self.cluster_size.zero_()
         self.embed_sum.zero_()
+        self.alias.copy_(torch.arange(self.n_codes, device=self.alias.device))
         self.initialised.fill_(False)
+
+    def representatives(self) -> torch.Tensor:
+        """Ids of the codes that can be reported: not parked, not merged into another."""
+        index = torch.arange(self.n_codes, device=self.alias.device)
+        return index[(self.alias == index) & (self.codebook[:, 0] < self.PARKED / 2)]
+
+    @torch.no_grad()
+    def merge(self, code: int, into: int) -> None:
+        """Report ``code`` (and every code merged into it) as ``into`` from now on."""
+        target = self.alias[into].clone()
+        self.alias[self.alias == code] = target
 
     @torch.no_grad()
     def merge_close(self, tolerance: float) -> int:
         """Park every code within ``tolerance`` of a more used one; return how many."""
         order = torch.argsort(self.cluster_size, descending=True)
-        active = order[self.codebook[order, 0] < self.PARKED / 2]
+        active = order[(self.codebook[order, 0] < self.PARKED / 2) & (self.alias[order] == order)]
         kept: list[int] = []
         parked = 0
         for index in active.tolist():
-            if (
-                kept
-                and float(torch.cdist(self.codebook[index : index + 1], self.codebook[kept]).min())
-                < tolerance
-            ):
-                self._park(index)
-                parked += 1
-            else:
-                kept.append(index)
+            if kept:
+                distances = torch.cdist(self.codebook[index : index + 1], self.codebook[kept])[0]
+                if float(distances.min()) < tolerance:
+                    self._park(index, kept[int(distances.argmin())])
+                    parked += 1
+                    continue
+            kept.append(index)
         return parked
 
-    def _park(self, index: int) -> None:
+    def _park(self, index: int, into: int) -> None:
+        """Move ``index``'s vector out of reach; codes merged into it report ``into``."""
+        self.merge(index, into)
         self.codebook[index] = self.PARKED
         self.embed_sum[index] = 0.0
         self.cluster_size[index] = 0.0
@@ -177,7 +206,8 @@ class VectorQuantizer(nn.Module):
         used = self.cluster_size > 1e-6
         self.codebook[used] = self.embed_sum[used] / self.cluster_size[used, None]
         if self.restarts_enabled:
-            dead = torch.nonzero(self.cluster_size < self.dead_threshold).flatten()
+            own = self.alias == torch.arange(self.n_codes, device=self.alias.device)
+            dead = torch.nonzero((self.cluster_size < self.dead_threshold) & own).flatten()
             if dead.numel():
                 picks = z[torch.randint(len(z), (dead.numel(),), device=z.device)]
                 self.codebook[dead] = picks

@@ -43,6 +43,7 @@ class EncoderConfig:
         token_mixing: whether the mixer blocks also mix across tiles (gated, starting
             nearly shut) or only within each tile.
         cnn_input: images larger than this are average-pooled to it before the CNN.
+        cnn_channels: output channels of the CNN's four convolutions.
     """
 
     kind: str = "auto"
@@ -54,6 +55,7 @@ class EncoderConfig:
     mixer_depth: int = 2
     token_mixing: bool = False
     cnn_input: int = 64
+    cnn_channels: tuple[int, int, int, int] = (32, 64, 64, 64)
 
 
 def default_encoder_kind(obs_shape: tuple[int, ...]) -> str:
@@ -161,14 +163,15 @@ class CNNEncoder(_Scaled):
         super().__init__(obs_shape, low, high)
         height, width, channels = obs_shape
         self.pool = max(1, max(height, width) // config.cnn_input)
+        c1, c2, c3, c4 = config.cnn_channels
         self.conv = nn.Sequential(
-            nn.Conv2d(channels, 32, 4, stride=2, padding=1),
+            nn.Conv2d(channels, c1, 4, stride=2, padding=1),
             nn.ReLU(),
-            nn.Conv2d(32, 64, 4, stride=2, padding=1),
+            nn.Conv2d(c1, c2, 4, stride=2, padding=1),
             nn.ReLU(),
-            nn.Conv2d(64, 64, 4, stride=2, padding=1),
+            nn.Conv2d(c2, c3, 4, stride=2, padding=1),
             nn.ReLU(),
-            nn.Conv2d(64, 64, 3, stride=2, padding=1),
+            nn.Conv2d(c3, c4, 3, stride=2, padding=1),
             nn.ReLU(),
         )
         input_shape = (channels, height // self.pool, width // self.pool)

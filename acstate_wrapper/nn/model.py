@@ -9,7 +9,7 @@ environments or Stable-Baselines3.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
@@ -106,6 +106,13 @@ class ACStateModel(nn.Module):
     def n_codes(self) -> int:
         return self.config.bottleneck.num_codes
 
+    def resize_codebook(self, n_codes: int) -> None:
+        """A fresh, empty VQ codebook of ``n_codes`` (the trainer grows it to fit the data;
+        the config follows, so a checkpoint rebuilds the same size)."""
+        bottleneck = replace(self.config.bottleneck, n_codes=n_codes)
+        self.config = replace(self.config, bottleneck=bottleneck)
+        self.quantizer = build_quantizer(bottleneck).to(self.device)
+
     @property
     def tokenised(self) -> bool:
         """Whether the encoder yields one feature vector per tile (see TileTokenEncoder)."""
@@ -136,20 +143,31 @@ class ACStateModel(nn.Module):
             return self.encoder(obs, only=only, from_prepared=from_prepared)
         return self.encoder(obs, from_prepared=from_prepared)
 
+    def encoder_output(self, obs: torch.Tensor, from_prepared: bool = False) -> torch.Tensor:
+        """What the encoder hands the bottleneck (the selected tile's, for tile tokens)."""
+        return self._encoder_features(obs, from_prepared, one_token=True)
+
     def features(self, obs: torch.Tensor, from_prepared: bool = False) -> torch.Tensor:
         """The Gaussian means before quantization (what the codebook clusters).
 
         ``from_prepared``: ``obs`` went through ``encoder.prepared`` already.
         """
-        return self.gaussian(self._encoder_features(obs, from_prepared, one_token=True))[0]
+        return self.gaussian(self.encoder_output(obs, from_prepared))[0]
 
-    def forward_encode(self, obs: torch.Tensor, from_prepared: bool = False) -> Encoded:
+    def forward_encode(
+        self, obs: torch.Tensor, from_prepared: bool = False, from_features: bool = False
+    ) -> Encoded:
         """Codes and bottleneck terms; ``[B, n_tiles, ...]`` for tokens before quantizing.
 
-        ``from_prepared``: ``obs`` went through ``encoder.prepared`` already.
+        ``from_prepared``: ``obs`` went through ``encoder.prepared`` already;
+        ``from_features``: ``obs`` is the encoder's output already (:meth:`encoder_output`;
+        the trainer caches it once the encoder is frozen).
         """
-        one_token = not self.per_token
-        mu, log_var, kl = self.gaussian(self._encoder_features(obs, from_prepared, one_token))
+        if from_features:
+            h = obs
+        else:
+            h = self._encoder_features(obs, from_prepared, one_token=not self.per_token)
+        mu, log_var, kl = self.gaussian(h)
         quantized = self.quantizer(mu)
         quantized.vectors = self.gaussian.noisy(quantized.vectors, log_var)
         return Encoded(quantized, kl, log_var)

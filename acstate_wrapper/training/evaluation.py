@@ -130,7 +130,7 @@ class HeldOutProbe:
     def noise_std(self, model: ACStateModel) -> float:
         """Mean standard deviation of the Gaussian bottleneck's noise on these steps."""
         model.eval()
-        log_var = model.forward_encode(self.batch.now, self.batch.prepared).log_var
+        log_var = self.batch.encode(model, self.batch.now).log_var
         model.train()
         return float((0.5 * log_var).exp().mean())
 
@@ -139,7 +139,7 @@ class HeldOutProbe:
         """The objective's main loss and the codes of the pairs' first observations."""
         model.eval()
         terms = objective(model, self.batch)
-        codes = model.forward_encode(self.batch.now, self.batch.prepared).quantized.codes
+        codes = self.batch.encode(model, self.batch.now).quantized.codes
         model.train()
         return float(terms[objective.main_loss]), codes
 
@@ -190,3 +190,22 @@ class MemorisationMonitor:
             ),
             stacklevel=4,
         )
+
+
+class WarmUpPlateau:
+    """Whether the warm-up's held-out loss has stopped falling: ``patience`` validations
+    in a row without a fall of at least ``tolerance`` below the best so far."""
+
+    def __init__(self, patience: int, tolerance: float) -> None:
+        self.patience, self.tolerance = patience, tolerance
+        self.best, self.stale = float("inf"), 0
+
+    def update(self, loss: float) -> None:
+        if loss < self.best - self.tolerance:
+            self.best, self.stale = loss, 0
+        else:
+            self.stale += 1
+
+    @property
+    def plateaued(self) -> bool:
+        return self.stale >= self.patience

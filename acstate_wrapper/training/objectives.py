@@ -46,8 +46,10 @@ class PairBatch:
     """A training batch: observations at ``t`` and ``t+k``, the action at ``t`` and ``k``.
 
     ``prepared``: ``now`` and ``later`` are the encoder's prepared inputs
-    (``model.encoder.prepared``), not raw observations; only for objectives that do not
-    read raw observations (``ObjectiveSpec.reads_observations``).
+    (``model.encoder.prepared``), not raw observations; ``features``: they are the
+    encoder's output (``model.encoder_output``, cached while the encoder is frozen).
+    Both only for objectives that do not read raw observations
+    (``ObjectiveSpec.reads_observations``).
     """
 
     now: torch.Tensor
@@ -55,11 +57,16 @@ class PairBatch:
     actions: torch.Tensor
     k: torch.Tensor
     prepared: bool = False
+    features: bool = False
+
+    def encode(self, model: ACStateModel, inputs: torch.Tensor) -> Encoded:
+        """``model.forward_encode`` of some of this batch's inputs, read as they are."""
+        return model.forward_encode(inputs, self.prepared, self.features)
 
 
 def encode_pair(model: ACStateModel, batch: PairBatch) -> tuple[Encoded, Encoded]:
     """Encode both ends of each pair in one pass through the encoder."""
-    both = model.forward_encode(torch.cat([batch.now, batch.later]), batch.prepared)
+    both = batch.encode(model, torch.cat([batch.now, batch.later]))
     half = len(batch.now)
     return both.rows(slice(0, half)), both.rows(slice(half, None))
 

@@ -26,6 +26,25 @@ class PairSource:
     def __init__(self, part: Trajectory, model: ACStateModel, cache: bool) -> None:
         self.part, self.device = part, model.device
         self.inputs = prepared_inputs(model, part.observations) if cache else None
+        self.features = False
+
+    @torch.no_grad()
+    def freeze(self, model: ACStateModel, chunk: int = 1024) -> None:
+        """From now on batches carry the encoder's output for every step, computed once
+        here: call it when the encoder stops learning (then only the bottleneck and the
+        heads train, and a step costs no encoder pass). Needs the prepared inputs."""
+        if self.inputs is None:
+            return
+        was_training = model.training
+        model.eval()
+        self.inputs = torch.cat(
+            [
+                model.encoder_output(self.inputs[start : start + chunk], from_prepared=True)
+                for start in range(0, len(self.inputs), chunk)
+            ]
+        )
+        model.train(was_training)
+        self.features = True
 
     def batch(self, t: np.ndarray, k: np.ndarray) -> PairBatch:
         if self.inputs is None:
@@ -38,7 +57,8 @@ class PairSource:
             later=later.to(self.device),
             actions=torch.from_numpy(self.part.actions[t]).to(self.device),
             k=torch.from_numpy(k).to(self.device),
-            prepared=self.prepared,
+            prepared=self.prepared and not self.features,
+            features=self.features,
         )
 
     def sample(self, n_pairs: int, max_k: int, rng: np.random.Generator) -> PairBatch:
@@ -52,11 +72,15 @@ class PairSource:
         t_long, k_long = sample_pairs(self.part, n_pairs - n_short, max_k, rng)
         return self.batch(np.concatenate([t_short, t_long]), np.concatenate([k_short, k_long]))
 
+    def spread_steps(self, n_sample: int) -> np.ndarray:
+        """Up to ``n_sample`` evenly spaced random-action steps of the part."""
+        steps = eligible_steps(self.part)
+        return steps[np.linspace(0, len(steps) - 1, min(n_sample, len(steps))).astype(np.int64)]
+
     def spread_sample(self, n_sample: int = 4096, raw: bool = False) -> torch.Tensor:
         """Encoder inputs (prepared when :attr:`prepared`, raw observations with ``raw``) of
         up to ``n_sample`` evenly spaced random-action steps."""
-        steps = eligible_steps(self.part)
-        index = steps[np.linspace(0, len(steps) - 1, min(n_sample, len(steps))).astype(np.int64)]
+        index = self.spread_steps(n_sample)
         if self.inputs is None or raw:
             return torch.from_numpy(self.part.observations[index]).to(self.device)
         return self.inputs[index]

@@ -35,9 +35,15 @@ from acstate_wrapper.training.evaluation import (
     MemorisationMonitor,
     MemorisationWarning,
     TrainDiagnosis,
+    WarmUpPlateau,
 )
 from acstate_wrapper.training.objectives import PairBatch, get_objective
 from acstate_wrapper.training.pairs import PairSource
+from acstate_wrapper.training.parsimony import (
+    MERGE_TOLERANCE,
+    MergeReport,
+    merge_indistinguishable,
+)
 from acstate_wrapper.training.schedules import LinearRamp, SettleThenRate, UntilStep
 
 __all__ = [
@@ -67,8 +73,16 @@ class TrainConfig:
             when quantization starts (a KL from the first step collapses the posterior
             before the inverse model has found any signal).
         commitment_weight: weight of the quantizer's commitment loss.
-        quantize_after: fraction of ``steps`` trained without quantization (warm-up);
-            then the codebook starts from k-means on the learned features.
+        quantize_after: the least fraction of ``steps`` trained without quantization
+            (warm-up). The warm-up ends when the held-out loss has not fallen by
+            ``warmup_tolerance`` nats for ``warmup_patience`` validations (and, for tile
+            tokens, the selection gate has settled), at the latest at ``warmup_limit``;
+            then the codebook starts from k-means on the learned features. The features
+            must be finished by then: the encoder is frozen once quantizing (see
+            ``finetune_lr``), and k-means on unfinished features merges states for good.
+        warmup_limit: the largest fraction of ``steps`` spent warming up.
+        warmup_patience: validations without improvement that end the warm-up.
+        warmup_tolerance: the least fall of the held-out loss (nats) that counts as one.
         warmup_k: the largest horizon used during the warm-up, where short horizons give
             the strongest signal for finding the controlled features.
         short_k_fraction: once quantizing, the fraction of each batch still drawn with
@@ -84,6 +98,14 @@ class TrainConfig:
         merge_tolerance: codes closer than this many noise standard deviations of the
             Gaussian bottleneck are merged at every validation (they carry nothing the
             inverse model can tell apart).
+        capacity_tolerance: nats of held-out inverse loss (at short horizons) that
+            quantizing the features may cost: the codebook starts at
+            ``bottleneck.n_codes`` codes and doubles while it costs more (capacity
+            follows the data).
+        parsimony_tolerance: after training, two codes merge when reporting one for
+            the other raises the held-out inverse loss by less than this, in nats per
+            pair they touch (see :mod:`acstate_wrapper.training.parsimony`).
+        merge_codes: run that final merge test (objectives with an inverse model).
         restart_until: fraction of ``steps`` during which dead codes are restarted on
             random features (0: never; restarts late in training split states).
         val_fraction: the fraction of the trajectory held out for validation.
@@ -110,12 +132,18 @@ class TrainConfig:
     kl_weight: float = 1e-3
     kl_warmup: float = 0.2
     commitment_weight: float = 0.25
-    quantize_after: float = 0.4
+    quantize_after: float = 0.2
+    warmup_limit: float = 0.6
+    warmup_patience: int = 3
+    warmup_tolerance: float = 0.01
     warmup_k: int = 4
     short_k_fraction: float = 0.5
     settle: float = 0.05
     finetune_lr: float = 0.0
     merge_tolerance: float = 0.5
+    capacity_tolerance: float = 0.02
+    parsimony_tolerance: float = MERGE_TOLERANCE
+    merge_codes: bool = True
     restart_until: float = 0.0
     val_fraction: float = 0.2
     val_blocks: int = 1
@@ -136,15 +164,24 @@ class TrainConfig:
         get_objective(self.objective)
         for name, low in (("max_k", 1), ("steps", 1), ("batch_size", 1), ("warmup_k", 1)):
             check_int(getattr(self, name), name, low)
-        for name in ("val_blocks", "eval_every", "patience"):
+        for name in ("val_blocks", "eval_every", "patience", "warmup_patience"):
             check_int(getattr(self, name), name, 1)
         check_int(self.seed, "seed", 0)
         if self.num_threads is not None:
             check_int(self.num_threads, "num_threads", 1)
         check_device_name(self.device)
-        for name in ("lr", "kl_weight", "commitment_weight", "finetune_lr", "merge_tolerance"):
+        for name in (
+            "lr",
+            "kl_weight",
+            "commitment_weight",
+            "finetune_lr",
+            "merge_tolerance",
+            "capacity_tolerance",
+            "parsimony_tolerance",
+            "warmup_tolerance",
+        ):
             check_float(getattr(self, name), name, 0.0)
-        for name in ("kl_warmup", "quantize_after", "short_k_fraction", "settle"):
+        for name in ("kl_warmup", "quantize_after", "warmup_limit", "short_k_fraction", "settle"):
             check_float(getattr(self, name), name, 0.0, 1.0)
         check_float(self.restart_until, "restart_until", 0.0, 1.0)
         check_float(self.memorisation_gap, "memorisation_gap", 0.0)
@@ -176,6 +213,18 @@ class TrainResult:
     memorised: bool
     diagnosis: TrainDiagnosis | None = None
     """What says, without ground truth, that the codes are not to be trusted."""
+    codebook_size: int = 0
+    """Codes the codebook grew to (see ``TrainConfig.capacity_tolerance``)."""
+    merge: MergeReport | None = None
+    """Codes before and after the final merge test, or None where it did not run."""
+
+
+CODEBOOK_SAMPLE = 16_384
+"""Training steps (evenly spaced) whose features start the codebook."""
+MAX_CODES = 4096
+"""The largest codebook the trainer grows to."""
+STEPS_PER_CODE = 8
+"""The codebook grows to at most one code per this many clustered steps."""
 
 
 def for_objective(config: TrainConfig) -> TrainConfig:
@@ -292,22 +341,32 @@ class Trainer:
         self.optimiser = _optimiser(model, config.lr)
         cache = not self.objective.reads_observations
         self.train_pairs = PairSource(train_part, model, cache)
-        val_pairs = PairSource(val_part, model, cache)
+        self.val_pairs = PairSource(val_part, model, cache)
+        self.val_part = val_part
         if fresh:
             model.encoder.fit_statistics(
                 self.train_pairs.spread_sample(), self.train_pairs.prepared
             )
-        n_eval = min(2048, max(256, len(eligible_steps(val_part))))
-        self.val_probe = HeldOutProbe(
-            val_pairs, config.max_k, n_eval, config.seed + 1, config.warmup_k
-        )
-        self.train_probe = HeldOutProbe(self.train_pairs, config.max_k, n_eval, config.seed + 2)
+        self.n_eval = min(2048, max(256, len(eligible_steps(val_part))))
+        self._build_probes()
+        self.warmup = WarmUpPlateau(config.warmup_patience, config.warmup_tolerance)
         self.stopping = EarlyStopping(model, config.patience)
         self.memorisation = MemorisationMonitor(config.memorisation_gap)
         self.restarts = UntilStep(config.restart_until * config.steps)
         self.history: list[dict[str, float]] = []
         self.running_loss = 0.0
         self._quantizing_from(0)  # a warm-started model is quantizing already
+
+    def _build_probes(self) -> None:
+        """The fixed held-out and training pairs scored at each validation (the same
+        pairs each time they are built: their seeds are fixed)."""
+        config = self.config
+        self.val_probe = HeldOutProbe(
+            self.val_pairs, config.max_k, self.n_eval, config.seed + 1, config.warmup_k
+        )
+        self.train_probe = HeldOutProbe(
+            self.train_pairs, config.max_k, self.n_eval, config.seed + 2
+        )
 
     # ------------------------------------------------------------ schedules
     def _quantizing_from(self, step: int) -> None:
@@ -335,6 +394,7 @@ class Trainer:
             if not self.quantizing:
                 if self.model.tokenised:
                     self.model.encoder.point_gate(self.val_probe.token_losses(self.model))
+                self.warmup.update(self._warm_up_loss())
                 continue
             record = self._validate(step)
             bar.set_postfix(
@@ -346,6 +406,7 @@ class Trainer:
                 break
         bar.close()
         self.stopping.restore_best(self.model)
+        merge = self._merge_indistinguishable()
         diagnosis = self._diagnose()
         self.model.eval()
         return TrainResult(
@@ -354,14 +415,36 @@ class Trainer:
             best_step=self.stopping.best_step,
             memorised=self.memorisation.memorised,
             diagnosis=diagnosis,
+            codebook_size=self.model.n_codes,
+            merge=merge,
+        )
+
+    @property
+    def _trains_inverse(self) -> bool:
+        return self.objective.main_loss == "inverse"
+
+    def _merge_indistinguishable(self) -> MergeReport | None:
+        """Parsimony: merge the codes the inverse model cannot tell apart on held-out data
+        (on training data for codes the held-out part never shows)."""
+        config = self.config
+        if not (config.merge_codes and self._trains_inverse and self.quantizing):
+            return None
+        return merge_indistinguishable(
+            self.model,
+            self.val_part,
+            config.max_k,
+            config.warmup_k,
+            config.parsimony_tolerance,
+            training=self.train_pairs.part,
         )
 
     def _diagnose(self) -> TrainDiagnosis:
         """Check the trained codes without ground truth; warn about each problem."""
         model = self.model
-        trains_inverse = self.objective.main_loss == "inverse"
         diagnosis = TrainDiagnosis(
-            short_horizon_loss=self.val_probe.short_inverse_loss(model) if trains_inverse else None,
+            short_horizon_loss=(
+                self.val_probe.short_inverse_loss(model) if self._trains_inverse else None
+            ),
             chance_loss=math.log(model.config.n_actions),
             gate_weight=float(model.encoder.token_weights().max()) if model.tokenised else None,
             memorised=self.memorisation.memorised,
@@ -380,28 +463,65 @@ class Trainer:
         if self.quantizing:
             self.optimiser.param_groups[0]["lr"] = self.encoder_lr(step)
 
+    def _warm_up_loss(self) -> float:
+        """The held-out loss the warm-up watches: the inverse loss at the warm-up's own
+        short horizons, or a baseline's main loss."""
+        if self._trains_inverse:
+            return self.val_probe.short_inverse_loss(self.model)
+        return self.val_probe.loss(self.model, self.objective)[0]
+
     def _warm_up_done(self, step: int) -> bool:
-        """Quantize once ``quantize_after`` has passed and, for tile tokens, the selection
-        gate has settled on one tile (weight above 0.9), or at the latest at half-way."""
+        """Quantize once ``quantize_after`` has passed, the held-out loss has stopped
+        falling and, for tile tokens, the selection gate has settled on one tile (weight
+        above 0.9); at the latest at ``warmup_limit``."""
         config = self.config
         if step <= config.quantize_after * config.steps:
             return False
-        if self.model.tokenised and step <= 0.5 * config.steps:
-            return float(self.model.encoder.token_weights().detach().max()) > 0.9
-        return True
+        if step >= config.warmup_limit * config.steps:
+            return True
+        if self.model.tokenised and float(self.model.encoder.token_weights().max()) <= 0.9:
+            return False
+        return self.warmup.plateaued
 
     @torch.no_grad()
     def _start_codebook(self) -> None:
-        """Initialise the codebook from k-means on features of evenly spaced steps.
+        """Start the codebook from k-means on features of evenly spaced steps, doubling
+        its size while quantizing costs more than ``capacity_tolerance`` of held-out inverse
+        loss (at most :data:`MAX_CODES`, and one code per :data:`STEPS_PER_CODE` steps
+        clustered). Then, if the encoder stays frozen, cache its output."""
+        model, config = self.model, self.config
+        features = self._spread_features()
+        limit = max(model.n_codes, min(MAX_CODES, len(features) // STEPS_PER_CODE))
+        continuous = self.val_probe.short_inverse_loss(model) if self._trains_inverse else 0.0
+        model.quantizer.initialise(features)
+        grows = self._trains_inverse and hasattr(model.quantizer, "merge")
+        while grows and 2 * model.n_codes <= limit:
+            if self.val_probe.short_inverse_loss(model) - continuous <= config.capacity_tolerance:
+                break
+            model.resize_codebook(2 * model.n_codes)
+            model.quantizer.initialise(features)
+        self.stopping = EarlyStopping(model, config.patience)
+        if config.finetune_lr == 0 and self.train_pairs.prepared:
+            self.train_pairs.freeze(model)
+            self.val_pairs.freeze(model)
+            self._build_probes()
 
-        From raw observations: a CNN reads its cached (contiguous) inputs and its
-        channels-last ones from raw frames with differences of 1e-8, which k-means would
-        carry into different codebooks than the measured benchmarks started from.
-        """
-        self.model.eval()
-        features = self.model.features(self.train_pairs.spread_sample(raw=True))
-        self.model.quantizer.initialise(features)
-        self.model.train()
+    @torch.no_grad()
+    def _spread_features(self, chunk: int = 1024) -> torch.Tensor:
+        """Gaussian means of up to :data:`CODEBOOK_SAMPLE` evenly spaced training steps,
+        from raw observations (a CNN reads its cached contiguous inputs and channels-last
+        raw frames with differences of 1e-8, which k-means would carry on)."""
+        model = self.model
+        steps = self.train_pairs.spread_steps(CODEBOOK_SAMPLE)
+        observations = self.train_pairs.part.observations
+        model.eval()
+        batches = (
+            torch.from_numpy(observations[steps[i : i + chunk]]).to(model.device)
+            for i in range(0, len(steps), chunk)
+        )
+        features = torch.cat([model.features(batch) for batch in batches])
+        model.train()
+        return features
 
     def _batch(self) -> PairBatch:
         """Pairs with ``k <= warmup_k`` while warming up (their inverse signal is the

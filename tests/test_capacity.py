@@ -1,0 +1,113 @@
+"""Capacity that follows the data: the codebook grows, indistinguishable codes merge."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from acstate_wrapper.checkpoint import load_model, save_model
+from acstate_wrapper.data import Trajectory
+from acstate_wrapper.metrics import state_parsimony
+from acstate_wrapper.nn.bottleneck import BottleneckConfig, VectorQuantizer
+from acstate_wrapper.training.evaluation import WarmUpPlateau
+from acstate_wrapper.training.trainer import TrainConfig, train
+
+
+def noisy_line(n_states: int, steps: int, seed: int = 0) -> Trajectory:
+    """A random walk on a line of ``n_states`` (actions left/right), observed as the
+    state's one-hot beside three uniform noise values that change every step."""
+    rng = np.random.default_rng(seed)
+    states = np.zeros(steps + 1, np.int64)
+    states[0] = n_states // 2
+    actions = rng.integers(2, size=steps)
+    for t in range(steps):
+        states[t + 1] = np.clip(states[t] + (1 if actions[t] else -1), 0, n_states - 1)
+    noise = rng.random((steps + 1, 3), dtype=np.float32)
+    observations = np.concatenate([np.eye(n_states, dtype=np.float32)[states], noise], axis=1)
+    horizon = np.arange(steps, 0, -1)
+    return Trajectory(observations, actions, 2, np.ones(steps, bool), horizon, states)
+
+
+def line_config(n_codes: int, merge_codes: bool = True) -> TrainConfig:
+    return TrainConfig(
+        steps=500,
+        max_k=4,
+        batch_size=128,
+        merge_codes=merge_codes,
+        bottleneck=BottleneckConfig(n_codes=n_codes),
+    )
+
+
+@pytest.fixture(scope="module")
+def six_states() -> Trajectory:
+    return noisy_line(6, 2500)
+
+
+def test_codes_of_one_state_merge(six_states: Trajectory) -> None:
+    """64 codes for 6 states: k-means splits each state by the noise; the merge test
+    brings them back to one code per state, and without it the splits stay."""
+    merged = train(six_states, line_config(64), progress=False)
+    split = train(six_states, line_config(64, merge_codes=False), progress=False)
+    merged_codes = merged.model.encode(six_states.observations)
+    split_codes = split.model.encode(six_states.observations)
+    assert merged.merge is not None and merged.merge.codes_after < merged.merge.codes_before
+    assert len(np.unique(merged_codes)) == 6
+    assert state_parsimony(merged_codes, six_states.endo_states) == 1.0
+    assert len(np.unique(split_codes)) > 12
+    assert split.merge is None
+
+
+def test_codebook_grows_past_its_initial_size() -> None:
+    """20 states and a codebook of 8: quantizing to 8 codes costs inverse loss, so the
+    codebook doubles until it does not; the codes used pass the initial size."""
+    trajectory = noisy_line(20, 2500)
+    result = train(trajectory, line_config(8), progress=False)
+    codes = result.model.encode(trajectory.observations)
+    assert result.codebook_size >= 16
+    assert result.model.config.bottleneck.n_codes == result.codebook_size
+    assert len(np.unique(codes)) > 8
+
+
+def test_merged_codes_survive_a_checkpoint(tmp_path, six_states: Trajectory) -> None:
+    result = train(six_states, line_config(64), progress=False)
+    save_model(result.model, tmp_path / "encoder")
+    loaded = load_model(tmp_path / "encoder")
+    assert loaded.n_codes == result.codebook_size
+    np.testing.assert_array_equal(
+        loaded.encode(six_states.observations), result.model.encode(six_states.observations)
+    )
+
+
+def test_alias_reports_the_merged_code_and_its_vector() -> None:
+    quantizer = VectorQuantizer(4, 2, decay=0.9, dead_code_threshold=0.0)
+    points = torch.tensor([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+    quantizer.initialise(points)
+    quantizer.eval()
+    before = quantizer(points).codes
+    quantizer.merge(int(before[1]), into=int(before[0]))
+    after = quantizer(points)
+    assert int(after.codes[1]) == int(before[0])
+    torch.testing.assert_close(after.vectors[1], quantizer.codebook[before[0]])
+    assert len(quantizer.representatives()) == 3
+    # parking a code that others merged into hands them on to the code it parks into
+    quantizer.merge_close(tolerance=1.01)
+    codes = quantizer(points).codes
+    assert len(set(codes.tolist())) == len(quantizer.representatives())
+
+
+def test_state_without_alias_loads_unmerged() -> None:
+    quantizer = VectorQuantizer(4, 2, decay=0.9, dead_code_threshold=0.0)
+    state = {k: v for k, v in quantizer.state_dict().items() if k != "alias"}
+    quantizer.alias.fill_(0)
+    quantizer.load_state_dict(state)
+    assert quantizer.alias.tolist() == [0, 1, 2, 3]
+
+
+def test_warm_up_plateau() -> None:
+    plateau = WarmUpPlateau(patience=2, tolerance=0.01)
+    for loss in (1.0, 0.5, 0.495, 0.494):
+        plateau.update(loss)
+    assert plateau.plateaued
+    plateau.update(0.3)
+    assert not plateau.plateaued
