@@ -1,7 +1,8 @@
 """The ``acstate`` command line.
 
 * ``acstate discover [ENV_ID]``: collect random-policy data, train AC-State, evaluate on
-  a fresh held-out trajectory and write the encoder, metrics and plots;
+  a fresh held-out trajectory and write the encoder, metrics and plots (every training
+  setting from ``--config FILE.json``; ``--print-config`` prints them with their help);
 * ``acstate evaluate ENCODER [ENV_ID]``: score a saved encoder on new trajectories;
 * ``acstate explore [ENV_ID]``: explore with the planning policy (paper Algorithm 2) or
   a random one, refitting the encoder as data grows; states explored, heat maps, metrics;
@@ -18,12 +19,13 @@ before any work starts.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import math
 import os
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +52,8 @@ EXAMPLES = """examples:
   acstate discover                                  # NineMaze grid, 3,000 samples
   acstate discover ExoEnvs/DistractorArmSmall-v0 --samples 14000 --out runs/arm
   acstate discover --env-kwargs '{"obs_type": "pixels"}' --objective autoencoder
+  acstate discover --print-config > train.json      # edit, then:
+  acstate discover --config train.json --steps 500 --tensorboard runs/tb
   acstate evaluate runs/discover/NineMaze-v0/encoder --samples 5000
   acstate explore --samples 10000 --planning-trials 50
   acstate bench mazes --quick
@@ -196,26 +200,47 @@ def _available_memory() -> int | None:
 
 
 def _train_config(args: argparse.Namespace):
-    from acstate_wrapper.nn.bottleneck import BottleneckConfig
+    """The ``--config`` file's TrainConfig (else the defaults), with the flags given."""
+    from acstate_wrapper.config_json import from_json_file
     from acstate_wrapper.training.trainer import TrainConfig
 
-    config = TrainConfig(seed=args.seed)
-    bottleneck = config.bottleneck
+    config = TrainConfig() if args.config is None else from_json_file(TrainConfig, args.config)
+    flags = {name: getattr(args, name) for name in ("steps", "max_k", "seed", "objective")}
+    overrides = {name: value for name, value in flags.items() if value is not None}
     if args.n_codes is not None:
-        bottleneck = dataclasses.replace(bottleneck, n_codes=args.n_codes)
-    overrides = {"bottleneck": BottleneckConfig(**dataclasses.asdict(bottleneck))}
-    for name in ("steps", "max_k"):
-        if getattr(args, name) is not None:
-            overrides[name] = getattr(args, name)
+        overrides["bottleneck"] = dataclasses.replace(config.bottleneck, n_codes=args.n_codes)
     if args.encoder is not None:
         overrides["encoder"] = dataclasses.replace(config.encoder, kind=args.encoder)
     return dataclasses.replace(config, **overrides)
 
 
+@contextlib.contextmanager
+def _tensorboard(directory: str | None, prefix: str, step_key: str) -> Iterator[list[Any]]:
+    """The record callbacks of ``--tensorboard DIR``: none, or one logger (closed after)."""
+    if directory is None:
+        yield []
+        return
+    from acstate_wrapper.integrations.tensorboard import TensorBoardLogger
+
+    if Path(directory).exists() and not Path(directory).is_dir():
+        raise ValueError(f"--tensorboard {directory} is a file; pass a folder for the event files")
+    try:
+        logger = TensorBoardLogger(directory, prefix, step_key)
+    except ImportError as error:
+        raise ValueError(f"--tensorboard: {error}") from None
+    with logger:
+        yield [logger]
+
+
 def discover(args: argparse.Namespace) -> None:
     """Discover the control-endogenous latent state of an environment."""
+    from acstate_wrapper.config_json import annotated_json
     from acstate_wrapper.jobs.discover import discover as run_discovery
 
+    config = _train_config(args)
+    if args.print_config:
+        print(json.dumps(annotated_json(config), indent=2))
+        return
     if args.dataset is not None:
         env_id = args.env_id or ""  # empty: the env the dataset recorded, if any
         name = env_id or str(args.dataset).rstrip("/")
@@ -225,19 +250,19 @@ def discover(args: argparse.Namespace) -> None:
         kwargs = _env_kwargs(args, DEFAULT_ENV_KWARGS)
         _check_memory(env_id, kwargs, args.samples + args.eval_samples)
     out = _check_out(Path(args.out or f"runs/discover/{name.split('/')[-1]}"))
-    config = _train_config(args)
-    _, report = run_discovery(
-        env_id,
-        samples=args.samples,
-        seed=args.seed,
-        env_kwargs=kwargs,
-        config=config,
-        out=out,
-        eval_samples=args.eval_samples,
-        progress=not args.quiet,
-        objective=args.objective,
-        dataset=args.dataset,
-    )
+    with _tensorboard(args.tensorboard, "train", "step") as callbacks:
+        _, report = run_discovery(
+            env_id,
+            samples=args.samples,
+            seed=config.seed,
+            env_kwargs=kwargs,
+            config=config,
+            out=out,
+            eval_samples=args.eval_samples,
+            progress=not args.quiet,
+            dataset=args.dataset,
+            callbacks=callbacks,
+        )
     print(
         f"{report.objective} on {name} {json.dumps(report.env_kwargs)}, {report.samples} samples\n"
     )
@@ -300,7 +325,10 @@ def explore(args: argparse.Namespace) -> None:
             config, train=dataclasses.replace(config.train, bottleneck=bottleneck)
         )
     _check_memory(env_id, kwargs, 2 * args.samples + config.eval_samples)
-    run_exploration(env_id, kwargs, config, out, args.planning_trials, progress=not args.quiet)
+    with _tensorboard(args.tensorboard, "explore", "samples") as callbacks:
+        run_exploration(
+            env_id, kwargs, config, out, args.planning_trials, not args.quiet, callbacks
+        )
     print((out / "report.md").read_text())
     print(f"encoder, explore.json, report.md and plots written to {out}/")
 
@@ -342,7 +370,9 @@ def play(args: argparse.Namespace) -> None:
     run_play(args.env_id, seed=args.seed, zoom=args.zoom, fps=args.fps, env_kwargs=args.env_kwargs)
 
 
-def _add_env_arguments(parser: argparse.ArgumentParser) -> None:
+def _add_env_arguments(
+    parser: argparse.ArgumentParser, seed: int | None = 0, seed_help: str = "random seed"
+) -> None:
     parser.add_argument(
         "--env-kwargs",
         type=json_object,
@@ -350,8 +380,17 @@ def _add_env_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="JSON",
         help='gym.make kwargs as a JSON object, e.g. \'{"obs_type": "grid"}\'',
     )
-    parser.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0, help="random seed")
+    parser.add_argument("--seed", type=int_in(0, 2**32 - 1), default=seed, help=seed_help)
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _add_tensorboard_argument(parser: argparse.ArgumentParser, what: str) -> None:
+    parser.add_argument(
+        "--tensorboard",
+        default=None,
+        metavar="DIR",
+        help=f"log {what} to TensorBoard event files in DIR (pip install 'acstate[tensorboard]')",
+    )
 
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -422,7 +461,21 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="training objective (default acstate; the others are baselines)",
     )
-    _add_env_arguments(d)
+    d.add_argument(
+        "--config",
+        default=None,
+        metavar="FILE.json",
+        help="every TrainConfig setting from a JSON object (see --print-config); the "
+        "flags above and --seed override it",
+    )
+    d.add_argument(
+        "--print-config",
+        action="store_true",
+        help="print the training settings (the defaults, or --config with the flags) as "
+        "JSON with each one's help, and exit",
+    )
+    _add_tensorboard_argument(d, "the training curves (losses, codes used, perplexity)")
+    _add_env_arguments(d, None, "random seed (default 0, or the --config file's seed)")
 
     e = _command(commands, "evaluate", evaluate)
     e.add_argument("encoder", help="the encoder/ folder written by acstate discover")
@@ -453,6 +506,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="random start-goal trials to run after",
     )
     x.add_argument("--out", default=None, help="output folder (default runs/explore/NAME)")
+    _add_tensorboard_argument(x, "the states explored and codes used after each refit")
     _add_env_arguments(x)
 
     b = _command(commands, "bench", bench)

@@ -3,6 +3,7 @@ the end-to-end run on a small reset maze that a random walk cannot cover."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import gymnasium as gym
@@ -95,14 +96,15 @@ def test_config_and_env_errors():
 @pytest.fixture(scope="module")
 def snake_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("explore")
+    rounds: list[dict[str, int]] = []
     report, planning = run_exploration(
-        "ExoEnvs/ResetMaze-v0", SNAKE_KWARGS, SMALL, out, planning_trials=40, progress=False
+        "ExoEnvs/ResetMaze-v0", SNAKE_KWARGS, SMALL, out, 40, False, [rounds.append]
     )
-    return out, report, planning
+    return out, report, planning, rounds
 
 
 def test_planned_exploration_covers_the_maze_where_a_random_walk_does_not(snake_run):
-    _, report, planning = snake_run
+    _, report, planning, _ = snake_run
     walk = collect_random(
         gym.make("ExoEnvs/ResetMaze-v0", **SNAKE_KWARGS), SMALL.samples, seed=0, progress=False
     )
@@ -115,7 +117,7 @@ def test_planned_exploration_covers_the_maze_where_a_random_walk_does_not(snake_
 
 
 def test_outputs_are_written(snake_run):
-    out, report, _ = snake_run
+    out, report, _, _ = snake_run
     for name in ("explore.json", "report.md", "explored.png", "visitation.png"):
         assert (out / name).stat().st_size > 0
     data = json.loads((out / "explore.json").read_text())
@@ -124,6 +126,12 @@ def test_outputs_are_written(snake_run):
         "| samples | ground-truth states explored | learned codes used |"
         in (out / "report.md").read_text()
     )
+
+
+def test_callbacks_receive_each_round_of_progress(snake_run):
+    _, report, _, rounds = snake_run
+    assert rounds == [dataclasses.asdict(row) for row in report.progress]
+    assert set(rounds[-1]) == {"samples", "states_explored", "codes_used"}
 
 
 def test_random_steps_bound_k_to_their_plan():

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -333,6 +334,57 @@ def test_device_option_is_checked_and_cpu_training_matches_auto_here():
         model = train(trajectory, dataclasses.replace(config, device=device), progress=False).model
         codes.append(model.encode(trajectory.observations))
     assert np.array_equal(codes[0], codes[1])  # "auto" is the CPU on a machine without CUDA
+
+
+class FakeWriter:
+    """A SummaryWriter stand-in that keeps what it is given."""
+
+    def __init__(self) -> None:
+        self.scalars: list[tuple[str, float, int]] = []
+        self.closed = False
+
+    def add_scalar(self, tag: str, value: float, step: int) -> None:
+        self.scalars.append((tag, value, step))
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_callbacks_receive_every_validation_record():
+    from acstate_wrapper.integrations.tensorboard import TensorBoardLogger
+
+    env = gym.make("ExoEnvs/NineMaze-v0", obs_type="grid", num_exo=1)
+    trajectory = collect_random(env, 400, seed=0, progress=False)
+    config = TrainConfig(steps=80, batch_size=32, max_k=4, eval_every=20, num_threads=1)
+    records: list[dict[str, float]] = []
+    writer = FakeWriter()
+    with TensorBoardLogger("unused", "train", writer=writer) as logger, warnings.catch_warnings():
+        warnings.simplefilter("ignore", DiscoveryWarning)  # 80 steps: codes not yet good
+        result = train(trajectory, config, progress=False, callbacks=[records.append, logger])
+    assert writer.closed and result.history
+    assert [{k: r[k] for k in h} for r, h in zip(records, result.history, strict=True)] == (
+        result.history
+    )
+    assert all(0.0 < r["gate_weight"] <= 1.0 for r in records)  # a tile-token encoder
+    logged = {(tag, step) for tag, _, step in writer.scalars}
+    assert {("train/val_loss", h["step"]) for h in result.history} <= logged
+    assert not any(tag == "train/step" for tag, _ in logged)
+
+
+def test_tensorboard_logger_without_tensorboard_names_the_extra(monkeypatch):
+    import importlib.util
+
+    from acstate_wrapper.integrations import tensorboard
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "tensorboard" else real(name)
+    )
+    with pytest.raises(ImportError, match=r"pip install 'acstate\[tensorboard\]'"):
+        tensorboard.TensorBoardLogger("unused")
 
 
 @pytest.mark.gpu

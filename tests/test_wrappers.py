@@ -27,6 +27,7 @@ from acstate_wrapper import (
     pretrain_encoder,
 )
 from acstate_wrapper.checkpoint import CheckpointError, save_model
+from acstate_wrapper.integrations.encoder_source import encode_batch
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.nn.model import ACStateModel, ModelConfig
 from acstate_wrapper.training.trainer import TrainConfig
@@ -133,7 +134,8 @@ def test_one_hot(checkpoint):
 def test_records_only_serialisable_args_and_spec_rebuilds(checkpoint):
     wrapped = ACStateObservation(make(), checkpoint, one_hot=True)
     spec = wrapped.spec
-    assert spec.additional_wrappers[-1].kwargs == {"checkpoint": str(checkpoint), "one_hot": True}
+    kwargs = {"checkpoint": str(checkpoint), "one_hot": True, "device": "cpu"}
+    assert spec.additional_wrappers[-1].kwargs == kwargs
     json.loads(spec.to_json())
     rebuilt = gym.make(spec)
     assert rebuilt.observation_space == wrapped.observation_space
@@ -322,21 +324,27 @@ def test_ppo_and_dqn_learn_on_wrapped_envs(checkpoint):
     DQN("MlpPolicy", venv, learning_starts=16, buffer_size=200, batch_size=16, seed=0).learn(64)
 
 
+def _ppo_on_extractor(checkpoint: Path, device: str = "auto", **extractor) -> PPO:
+    """A tiny PPO on the maze whose policy holds the checkpoint's encoder."""
+    return PPO(
+        "MlpPolicy",
+        make_vec_env(MAZE, 2, env_kwargs=MAZE_KWARGS),
+        policy_kwargs=ACStateFeaturesExtractor.policy_kwargs(checkpoint, **extractor),
+        n_steps=32,
+        batch_size=32,
+        n_epochs=2,
+        device=device,
+        seed=0,
+    )
+
+
 def _encoder_state(policy) -> dict[str, torch.Tensor]:
     return {k: v.clone() for k, v in policy.features_extractor.encoder.state_dict().items()}
 
 
 def test_extractor_stays_frozen_through_ortho_init_and_learn(checkpoint):
     saved = ACStateFeaturesExtractor(make().observation_space, checkpoint).encoder.state_dict()
-    model = PPO(
-        "MlpPolicy",
-        make_vec_env(MAZE, 2, env_kwargs=MAZE_KWARGS),
-        policy_kwargs=ACStateFeaturesExtractor.policy_kwargs(checkpoint),
-        n_steps=32,
-        batch_size=32,
-        n_epochs=2,
-        seed=0,
-    )
+    model = _ppo_on_extractor(checkpoint)
     assert model.policy.ortho_init
     after_init = _encoder_state(model.policy)
     for name, tensor in saved.items():
@@ -350,17 +358,7 @@ def test_extractor_stays_frozen_through_ortho_init_and_learn(checkpoint):
 
 
 def test_extractor_fine_tune_updates_the_encoder(checkpoint):
-    model = PPO(
-        "MlpPolicy",
-        make_vec_env(MAZE, 2, env_kwargs=MAZE_KWARGS),
-        policy_kwargs=ACStateFeaturesExtractor.policy_kwargs(
-            checkpoint, fine_tune=True, features="continuous"
-        ),
-        n_steps=32,
-        batch_size=32,
-        n_epochs=2,
-        seed=0,
-    )
+    model = _ppo_on_extractor(checkpoint, fine_tune=True, features="continuous")
     before = _encoder_state(model.policy)
     model.learn(64)
     after = _encoder_state(model.policy)
@@ -378,6 +376,73 @@ def test_extractor_accepts_channel_first_images(tmp_path):
     torch.testing.assert_close(extractor(hwc.permute(0, 3, 1, 2)), expected)
     with pytest.raises(ValueError, match="names"):
         ACStateFeaturesExtractor(transposed, folder, features="names")
+
+
+# ---------------------------------------------------------------- devices
+def _rollout_observations(n: int = 40) -> np.ndarray:
+    env = make()
+    observations = [env.reset(seed=0)[0]]
+    observations += [env.step(i % 4)[0] for i in range(n)]
+    return np.stack(observations)
+
+
+def _on(module: torch.nn.Module) -> set[str]:
+    """The device types of a module's parameters and buffers."""
+    return {t.device.type for t in [*module.parameters(), *module.buffers()]}
+
+
+@pytest.mark.parametrize("device", ["cpu", "auto"])  # "auto" is the CPU without CUDA
+def test_wrappers_and_extractor_encode_on_the_device_given(checkpoint, device):
+    observations = _rollout_observations()
+    expected = ACStateObservation(make(), checkpoint).model.encode(observations)
+    wrapped = ACStateObservation(make(), checkpoint, device=device)
+    assert wrapped.spec.additional_wrappers[-1].kwargs["device"] == device
+    assert _on(wrapped.model) == {"cpu"} and wrapped.observation(observations[3]) == expected[3]
+    assert pickle.loads(pickle.dumps(wrapped)).model.device.type == "cpu"
+    venv = make_vec_env(MAZE, 2, env_kwargs=MAZE_KWARGS)
+    vec = VecACStateObservation(venv, checkpoint, device=device)
+    assert _on(vec.model) == {"cpu"}
+    np.testing.assert_array_equal(encode_batch(vec.memo, observations, False), expected)
+    envs = gym.make_vec(MAZE, num_envs=2, **MAZE_KWARGS)
+    vector = ACStateVectorObservation(envs, checkpoint, device=device)
+    np.testing.assert_array_equal(vector.observations(observations), expected)
+    extractor = ACStateFeaturesExtractor(make().observation_space, checkpoint, device=device)
+    assert _on(extractor) == {"cpu"}
+    features = extractor(torch.as_tensor(observations))
+    vectors = extractor.encoder.quantizer.codebook[torch.as_tensor(expected)]
+    torch.testing.assert_close(features, vectors)
+
+
+def test_an_unknown_or_absent_device_fails_before_any_work(checkpoint):
+    with pytest.raises(ValueError, match="device must be 'auto', 'cpu'"):
+        ACStateObservation(make(), pretrain_steps=10**6, device="tpu")  # no pretraining
+    with pytest.raises(ValueError, match="device must be"):
+        ACStateFeaturesExtractor(make().observation_space, checkpoint, device="gpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="torch sees no CUDA device"):
+            ACStateVectorObservation(gym.make_vec(MAZE, 2, **MAZE_KWARGS), checkpoint, True, "cuda")
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_encoding_on_cuda_gives_the_codes_of_the_cpu(checkpoint):
+    observations = _rollout_observations(200)
+    expected = ACStateObservation(make(), checkpoint).model.encode(observations)
+    wrapped = ACStateObservation(make(), checkpoint, device="cuda")
+    assert _on(wrapped.model) == {"cuda"}
+    codes = [wrapped.observation(obs) for obs in observations]
+    assert all(type(code) is int for code in codes) and codes == expected.tolist()
+    venv = make_vec_env(MAZE, 2, env_kwargs=MAZE_KWARGS)
+    vec = VecACStateObservation(venv, checkpoint, device="cuda")
+    np.testing.assert_array_equal(encode_batch(vec.memo, observations, False), expected)
+    model = _ppo_on_extractor(checkpoint, "cuda")
+    extractor = model.policy.features_extractor
+    assert _on(extractor) == {"cuda"}  # weights, codebook and scaling buffers follow SB3
+    features = extractor(torch.as_tensor(observations, device="cuda"))
+    vectors = extractor.encoder.quantizer.codebook[torch.as_tensor(expected, device="cuda")]
+    torch.testing.assert_close(features, vectors)
+    assert np.array_equal(extractor.encoder.encode(observations), expected)
+    model.learn(64)
 
 
 # ---------------------------------------------------------------- examples (smoke runs)

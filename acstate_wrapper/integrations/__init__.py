@@ -17,7 +17,11 @@ The wrappers only read observations: rewards, termination and ``info`` (the
 ground-truth ``endo_state``/``exo_state`` included) pass through untouched. Any env with
 a ``Box`` observation space works; pretraining also needs a ``Discrete`` action space.
 
+Each wrapper takes ``device=`` (default ``"cpu"``) and returns numpy codes from any
+device; the extractor follows its policy's device.
+
 Modules: :mod:`.gym_wrappers` (Gymnasium), :mod:`.sb3` (Stable-Baselines3, the only
-module that imports it), :mod:`.pretraining` (train on wrap) and :mod:`.encoder_source`
-(loading and space checks they share).
+module that imports it), :mod:`.pretraining` (train on wrap), :mod:`.encoder_source`
+(loading and space checks they share) and :mod:`.tensorboard` (a record callback that
+logs training and exploration curves; the only module that imports TensorBoard).
 """

@@ -1,5 +1,6 @@
-"""What every integration shares: load a frozen encoder, check an env's observation space
-against it, the code space it observes, and batched encoding through a :class:`CodeMemo`."""
+"""What every integration shares: load a frozen encoder onto a device, check an env's
+observation space against it, the code space it observes, and batched encoding through a
+:class:`CodeMemo` (numpy codes from any device)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from gymnasium import spaces
 
 from acstate_wrapper.checkpoint import CheckpointError, load_model
 from acstate_wrapper.nn.code_memo import CodeMemo
+from acstate_wrapper.nn.device import resolve_device
 from acstate_wrapper.nn.model import ACStateModel
 
 PathLike = str | os.PathLike[str]
@@ -64,8 +66,11 @@ def code_space(n_codes: int, one_hot: bool) -> spaces.Space:
     return spaces.Discrete(n_codes)
 
 
-def load_frozen(checkpoint: PathLike) -> ACStateModel:
-    """Load a frozen encoder in eval mode; refuse one saved before quantization started."""
+def load_frozen(checkpoint: PathLike, device: str = "cpu") -> ACStateModel:
+    """Load a frozen encoder in eval mode on ``device`` (see
+    :func:`~acstate_wrapper.nn.device.resolve_device`); refuse one saved before
+    quantization started."""
+    target = resolve_device(device)
     model = load_model(checkpoint)
     if not bool(model.quantizer.initialised):
         raise CheckpointError(
@@ -73,7 +78,7 @@ def load_frozen(checkpoint: PathLike) -> ACStateModel:
             "is not initialised), so it has no discrete codes; save the model that "
             "acstate_wrapper.training.train returns, or train for more steps"
         )
-    return model.requires_grad_(False)
+    return model.requires_grad_(False).to(target)
 
 
 def checked_batch(

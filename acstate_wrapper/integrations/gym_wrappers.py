@@ -33,6 +33,7 @@ from acstate_wrapper.integrations.encoder_source import (
 )
 from acstate_wrapper.integrations.pretraining import discard_temporary, pretrain_encoder
 from acstate_wrapper.nn.code_memo import CodeMemo
+from acstate_wrapper.nn.device import resolve_device
 from acstate_wrapper.training.trainer import TrainConfig
 
 __all__ = ["ACStateObservation", "ACStateVectorObservation"]
@@ -45,7 +46,7 @@ class ACStateObservation(
 
     Give either a saved encoder (``checkpoint``) or ``pretrain_steps`` to train one on
     wrap. The wrapper records only serialisable constructor arguments (the checkpoint
-    folder, also after pretraining, and ``one_hot``), so ``env.spec`` stays cheap and
+    folder, also after pretraining, ``one_hot`` and ``device``), so ``env.spec`` stays cheap and
     ``gym.make(wrapped.spec)`` rebuilds the same wrapper without training again.
     Pickling drops the model and reloads it from the checkpoint (for ``SubprocVecEnv``).
 
@@ -60,10 +61,16 @@ class ACStateObservation(
         one_hot: observe a one-hot ``Box(0, 1, (n_codes,), float32)`` instead of
             ``Discrete(n_codes)``.
         progress: show progress bars while pretraining.
+        device: where to encode: ``"cpu"`` (the default: one observation a step is a
+            lookup or a small forward pass, and each ``SubprocVecEnv`` worker would
+            otherwise start CUDA), ``"auto"``, ``"cuda"``, ``"cuda:N"`` or ``"mps"``
+            (see :func:`~acstate_wrapper.nn.device.resolve_device`). Codes come back as
+            Python ints (numpy one-hot rows) from any device. Pretraining uses
+            ``train_config.device``.
 
     Raises:
         ValueError: neither or both of ``checkpoint`` and ``pretrain_steps``; a shape
-            mismatch between the env and the encoder.
+            mismatch between the env and the encoder; an unknown or absent ``device``.
         TypeError: a non-``Box`` observation space or another dtype; a non-``Discrete``
             action space when pretraining.
         acstate_wrapper.checkpoint.CheckpointError: a missing or corrupt checkpoint.
@@ -88,7 +95,9 @@ class ACStateObservation(
         save_dir: PathLike | None = None,
         one_hot: bool = False,
         progress: bool = True,
+        device: str = "cpu",
     ) -> None:
+        resolve_device(device)  # an unknown or absent device fails before pretraining
         if (checkpoint is None) == (pretrain_steps is None):
             raise ValueError(
                 "ACStateObservation needs exactly one of checkpoint= (a saved encoder folder) "
@@ -100,10 +109,12 @@ class ACStateObservation(
                 env, pretrain_steps, train_config, seed=seed, save_dir=save_dir, progress=progress
             )
         checkpoint = os.fspath(checkpoint)
-        gym.utils.RecordConstructorArgs.__init__(self, checkpoint=checkpoint, one_hot=one_hot)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, checkpoint=checkpoint, one_hot=one_hot, device=device
+        )
         gym.ObservationWrapper.__init__(self, env)
         try:
-            self.model = load_frozen(checkpoint)
+            self.model = load_frozen(checkpoint, device)
             check_observation_space(
                 env.observation_space, self.model, checkpoint, "ACStateObservation"
             )
@@ -114,6 +125,7 @@ class ACStateObservation(
         self.memo = CodeMemo(self.model)
         self.checkpoint = checkpoint
         self.one_hot = one_hot
+        self._device = device  # the name, resolved again when unpickled
         self.observation_space = code_space(self.model.n_codes, one_hot)
 
     def observation(self, observation: np.ndarray) -> int | np.ndarray:
@@ -130,7 +142,7 @@ class ACStateObservation(
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self.model = load_frozen(self.checkpoint)
+        self.model = load_frozen(self.checkpoint, self._device)
         self.memo = CodeMemo(self.model)
 
 
@@ -144,6 +156,8 @@ class ACStateVectorObservation(VectorObservationWrapper, gym.utils.RecordConstru
         env: a vector env whose single observation space matches the encoder.
         checkpoint: a folder written by :func:`~acstate_wrapper.checkpoint.save_model`.
         one_hot: one-hot ``Box`` observations instead of ``Discrete``.
+        device: where to encode (default ``"cpu"``; ``"auto"``, ``"cuda"``, ...); the
+            codes come back as numpy arrays.
 
     Example:
         >>> import gymnasium as gym, exo_envs
@@ -154,11 +168,15 @@ class ACStateVectorObservation(VectorObservationWrapper, gym.utils.RecordConstru
         acstate_wrapper.checkpoint.CheckpointError: no config.json in /no/such/folder: ...
     """
 
-    def __init__(self, env: VectorEnv, checkpoint: PathLike, one_hot: bool = False) -> None:
+    def __init__(
+        self, env: VectorEnv, checkpoint: PathLike, one_hot: bool = False, device: str = "cpu"
+    ) -> None:
         checkpoint = os.fspath(checkpoint)
-        gym.utils.RecordConstructorArgs.__init__(self, checkpoint=checkpoint, one_hot=one_hot)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, checkpoint=checkpoint, one_hot=one_hot, device=device
+        )
         VectorObservationWrapper.__init__(self, env)
-        self.model = load_frozen(checkpoint)
+        self.model = load_frozen(checkpoint, device)
         self.memo = CodeMemo(self.model)
         check_observation_space(
             env.single_observation_space, self.model, checkpoint, "ACStateVectorObservation"

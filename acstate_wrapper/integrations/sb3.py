@@ -32,6 +32,7 @@ from acstate_wrapper.integrations.encoder_source import (
     load_frozen,
 )
 from acstate_wrapper.nn.code_memo import CodeMemo
+from acstate_wrapper.nn.device import resolve_device
 from acstate_wrapper.nn.model import ACStateModel, ModelConfig
 
 __all__ = ["ACStateFeaturesExtractor", "VecACStateObservation", "encoder_config_json"]
@@ -50,6 +51,8 @@ class VecACStateObservation(VecEnvWrapper):
         checkpoint: a folder written by :func:`~acstate_wrapper.checkpoint.save_model`
             (for example by :func:`pretrain_encoder`).
         one_hot: one-hot ``Box`` observations instead of ``Discrete``.
+        device: where to encode (default ``"cpu"``; ``"auto"``, ``"cuda"``, ``"cuda:N"``,
+            ``"mps"``); the codes come back as numpy arrays whatever the agent's device.
 
     Example:
         >>> from stable_baselines3.common.env_util import make_vec_env
@@ -61,9 +64,11 @@ class VecACStateObservation(VecEnvWrapper):
         acstate_wrapper.checkpoint.CheckpointError: no config.json in /no/such/folder: ...
     """
 
-    def __init__(self, venv: VecEnv, checkpoint: PathLike, one_hot: bool = False) -> None:
+    def __init__(
+        self, venv: VecEnv, checkpoint: PathLike, one_hot: bool = False, device: str = "cpu"
+    ) -> None:
         self.checkpoint = os.fspath(checkpoint)
-        self.model = load_frozen(self.checkpoint)
+        self.model = load_frozen(self.checkpoint, device)
         self.memo = CodeMemo(self.model)
         check_observation_space(
             venv.observation_space, self.model, self.checkpoint, "VecACStateObservation"
@@ -130,6 +135,11 @@ class ACStateFeaturesExtractor(BaseFeaturesExtractor):
     ``policy.set_training_mode(True)`` leaves it in eval mode. It is frozen unless
     ``fine_tune=True``, which lets the RL loss update its weights (the codebook stays).
 
+    Devices: the encoder, its weights and its buffers (scaling, codebook) are a submodule
+    of the policy, so they follow SB3's ``policy.to(device)``: choose the device with the
+    algorithm's ``device=`` argument. ``device`` here only says where the encoder is
+    built, for use outside a policy; observations on another device are moved to it.
+
     Saved agents are self-contained: the encoder's weights are part of the policy's
     ``state_dict`` (SB3's ``policy.pth``) and :meth:`policy_kwargs` puts its architecture
     in the kwargs as JSON text (``encoder_config``), so ``PPO.load``/``DQN.load`` rebuild
@@ -153,6 +163,8 @@ class ACStateFeaturesExtractor(BaseFeaturesExtractor):
         encoder_config: the encoder's architecture as :func:`encoder_config_json` text;
             with it, the encoder is built without the folder and its weights come from
             the saved policy state when SB3 loads an agent.
+        device: where to build the encoder (default ``"cpu"``; ``"auto"``, ``"cuda"``,
+            ...); inside a policy it then follows the policy's device.
 
     Example:
         >>> import json, tempfile
@@ -173,7 +185,9 @@ class ACStateFeaturesExtractor(BaseFeaturesExtractor):
         fine_tune: bool = False,
         features: str = "quantized",
         encoder_config: str | None = None,
+        device: str = "cpu",
     ) -> None:
+        target = resolve_device(device)
         if features not in FEATURES:
             raise ValueError(f"features must be one of {FEATURES}, got {features!r}")
         if checkpoint is None and encoder_config is None:
@@ -189,7 +203,7 @@ class ACStateFeaturesExtractor(BaseFeaturesExtractor):
             check_observation_space(
                 observation_space, model, checkpoint, "ACStateFeaturesExtractor"
             )
-        self.encoder = model.requires_grad_(fine_tune)
+        self.encoder = model.requires_grad_(fine_tune).to(target)
         self.fine_tune = fine_tune
         self.output = features
         self.register_load_state_dict_post_hook(_weights_loaded)
@@ -222,6 +236,7 @@ class ACStateFeaturesExtractor(BaseFeaturesExtractor):
                 "folder; an agent loaded with PPO.load/DQN.load takes them from its saved "
                 "policy state."
             )
+        observations = observations.to(self.encoder.device)
         if self.channels_first:
             observations = observations.permute(0, 2, 3, 1)
         with torch.set_grad_enabled(self.fine_tune and torch.is_grad_enabled()):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -34,7 +35,7 @@ from acstate_wrapper.nn.model import ACStateModel
 from acstate_wrapper.planning.latent_mdp import LatentMDP
 from acstate_wrapper.run_folder import RUN_OUTPUTS, writes_folder
 from acstate_wrapper.training.objectives import get_objective
-from acstate_wrapper.training.trainer import TrainConfig, train
+from acstate_wrapper.training.trainer import RecordCallback, TrainConfig, train
 
 HELD_OUT_SEED_OFFSET = 10_000
 
@@ -162,6 +163,7 @@ def discover(
     progress: bool = True,
     objective: str | None = None,
     dataset: str | Path | None = None,
+    callbacks: Sequence[RecordCallback] = (),
 ) -> tuple[ACStateModel, DiscoveryReport]:
     """Collect, train and evaluate on a fresh held-out trajectory; write results to ``out``.
 
@@ -172,6 +174,8 @@ def discover(
 
     ``objective`` (a name from :data:`~acstate_wrapper.training.objectives.OBJECTIVES`) overrides
     ``config.objective``; the baselines train the same encoder and bottleneck.
+    ``callbacks`` receive each validation record of the training (see
+    :func:`~acstate_wrapper.training.trainer.train`).
     """
     env_kwargs = dict(env_kwargs or {})
     config = config or TrainConfig(seed=seed)
@@ -189,7 +193,7 @@ def discover(
     timings["collect"] = time.perf_counter() - start
     start = time.perf_counter()
     space = None if env is None else env.observation_space
-    result = train(trajectory, config, space, progress=progress)
+    result = train(trajectory, config, space, progress=progress, callbacks=callbacks)
     timings["train"] = time.perf_counter() - start
     start = time.perf_counter()
     metrics, train_metrics, train_codes, test_codes = score(result.model, trajectory, held_out, env)

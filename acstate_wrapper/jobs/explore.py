@@ -30,6 +30,7 @@ from __future__ import annotations
 import json
 import time
 import warnings
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -55,6 +56,7 @@ from acstate_wrapper.run_folder import RUN_OUTPUTS, writes_folder
 from acstate_wrapper.training.trainer import (
     DiscoveryWarning,
     MemorisationWarning,
+    RecordCallback,
     TrainConfig,
     train,
 )
@@ -131,8 +133,12 @@ def explore(
     progress: bool = True,
     env_id: str = "",
     env_kwargs: dict[str, Any] | None = None,
+    callbacks: Sequence[RecordCallback] = (),
 ) -> tuple[ACStateModel, LatentMDP, Trajectory, ExploreReport]:
     """Explore ``env`` with Algorithm 2 (or a random policy); see the module docstring.
+
+    ``callbacks`` are called after each fit with its progress row (``samples``,
+    ``states_explored``, ``codes_used``; see :class:`ExploreProgress`).
 
     Returns:
         The final encoder, the latent MDP of its codes over the whole run, the
@@ -163,6 +169,8 @@ def explore(
             ExploreProgress(recorder.t, _states_seen(recorder), len(mdp.seen_codes()))
         )
         bar.set_postfix(states=progress_rows[-1].states_explored, codes=len(mdp.seen_codes()))
+        for callback in callbacks:
+            callback(asdict(progress_rows[-1]))
         if recorder.t >= config.samples:
             break
         interval = _next_interval(interval, progress_rows, config)
@@ -339,13 +347,14 @@ def run_exploration(
     out: str | Path | None = None,
     planning_trials: int = 0,
     progress: bool = True,
+    callbacks: Sequence[RecordCallback] = (),
 ) -> tuple[ExploreReport, PlanningResult | None]:
     """The job behind ``acstate explore``: explore, compare with a random walk of the same
     length, optionally measure planning success, and write the results to ``out``.
 
     ``out`` receives the encoder, ``explore.json``, ``report.md``, the states explored
     over time (``explored.png``) and, for mazes, visitation heat maps of the random and
-    the chosen policy side by side (``visitation.png``).
+    the chosen policy side by side (``visitation.png``). ``callbacks``: see :func:`explore`.
     """
     from acstate_wrapper.data import collect_random
     from acstate_wrapper.jobs.discover import make_env
@@ -353,7 +362,7 @@ def run_exploration(
     config = config or ExploreConfig()
     env_kwargs = dict(env_kwargs or {})
     env = make_env(env_id, env_kwargs)
-    model, mdp, trajectory, report = explore(env, config, progress, env_id, env_kwargs)
+    model, mdp, trajectory, report = explore(env, config, progress, env_id, env_kwargs, callbacks)
     planning = None
     if planning_trials:
         planning = planning_success(

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import os
 import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import gymnasium as gym
@@ -43,12 +44,19 @@ from acstate_wrapper.training.schedules import LinearRamp, SettleThenRate, Until
 __all__ = [
     "DiscoveryWarning",
     "MemorisationWarning",
+    "RecordCallback",
     "TrainConfig",
     "TrainDiagnosis",
     "TrainResult",
     "Trainer",
     "train",
 ]
+
+
+RecordCallback = Callable[[dict[str, float]], None]
+"""Called with each validation record (``step``, the losses, ``codes_used``,
+``perplexity`` and, for a tile-token encoder, the gate's largest weight ``gate_weight``),
+e.g. :class:`~acstate_wrapper.integrations.tensorboard.TensorBoardLogger`."""
 
 
 @dataclass(frozen=True)
@@ -270,7 +278,9 @@ class Trainer:
         config: TrainConfig,
         observation_space: gym.spaces.Space | None = None,
         model: ACStateModel | None = None,
+        callbacks: Sequence[RecordCallback] = (),
     ) -> None:
+        self.callbacks = tuple(callbacks)
         self.config = config = for_objective(config)
         self.objective = get_objective(config.objective)
         _check_trajectory(trajectory, config)
@@ -455,6 +465,12 @@ class Trainer:
         self.history.append(record)
         self.stopping.update(model, step, val_loss)
         self.memorisation.check(step, val_loss, train_loss)
+        if self.callbacks:
+            logged = dict(record)
+            if model.tokenised:  # whether the tile gate has settled on one tile
+                logged["gate_weight"] = float(model.encoder.token_weights().detach().max())
+            for callback in self.callbacks:
+                callback(logged)
         return record
 
 
@@ -464,6 +480,7 @@ def train(
     observation_space: gym.spaces.Space | None = None,
     progress: bool = True,
     model: ACStateModel | None = None,
+    callbacks: Sequence[RecordCallback] = (),
 ) -> TrainResult:
     """Fit an AC-State encoder to ``trajectory``; see the module docstring.
 
@@ -473,5 +490,7 @@ def train(
         observation_space: the env's space, for the scaling bounds (optional).
         progress: show a progress bar with train/validation loss and codes used.
         model: continue from this model (warm start) instead of a fresh one.
+        callbacks: each is called with every validation record (see :data:`RecordCallback`).
     """
-    return Trainer(trajectory, config or TrainConfig(), observation_space, model).run(progress)
+    trainer = Trainer(trajectory, config or TrainConfig(), observation_space, model, callbacks)
+    return trainer.run(progress)
