@@ -6,7 +6,9 @@
 * ``acstate explore [ENV_ID]``: explore with the planning policy (paper Algorithm 2) or
   a random one, refitting the encoder as data grows; states explored, heat maps, metrics;
 * ``acstate bench TABLE [TABLE ...]``: reproduce the paper's tables (or ``all``) beside the
-  paper's numbers, writing Markdown, JSON and figures;
+  paper's numbers, writing Markdown, JSON and figures (``--seeds N``: mean, standard
+  deviation and worst over seeds); ``acstate bench generality``: the default
+  configuration on every environment;
 * ``acstate demo``: make each registered env, step it and save a frame;
 * ``acstate play ENV_ID``: drive an env from the keyboard in a pygame window.
 
@@ -53,6 +55,8 @@ EXAMPLES = """examples:
   acstate evaluate runs/discover/NineMaze-v0/encoder --samples 5000
   acstate explore --samples 10000 --planning-trials 50
   acstate bench mazes --quick
+  acstate bench arm --seeds 5                       # mean ± std (worst) over 5 seeds
+  acstate bench generality --only ninemaze-grid --sweep
   acstate demo --steps 50 --out runs/demo
   acstate discover --dataset exo/ninemaze/random-v0  # a local Minari dataset
   acstate play ExoEnvs/NineMaze-v0
@@ -306,11 +310,34 @@ def explore(args: argparse.Namespace) -> None:
 
 
 def bench(args: argparse.Namespace) -> None:
-    """Reproduce the paper's tables beside the paper's numbers."""
+    """Reproduce the paper's tables beside its numbers, or run the generality benchmark."""
     from acstate_wrapper.jobs.tables import run_tables
 
-    for result in run_tables(args.table, quick=args.quick, out=args.out, progress=not args.quiet):
-        print(result.markdown())
+    tables = [name for name in args.table if name != "generality"]
+    generality = len(tables) < len(args.table)
+    if not generality and (args.only or args.samples is not None or args.sweep):
+        raise ValueError("--only, --samples and --sweep apply to `acstate bench generality` only")
+    if generality and args.quick:
+        raise ValueError(
+            "--quick applies to the paper's tables; for a short generality run pass "
+            "--samples, --seeds and --only"
+        )
+    if tables:
+        for result in run_tables(
+            tables, quick=args.quick, out=args.out, progress=not args.quiet, seeds=args.seeds or 1
+        ):
+            print(result.markdown())
+    if generality:
+        from acstate_wrapper.jobs.generality import GeneralityConfig, run_generality
+
+        config = GeneralityConfig(
+            seeds=args.seeds or GeneralityConfig.seeds,
+            only=tuple(args.only or ()),
+            samples=args.samples,
+            sweep=args.sweep,
+            out=Path(args.out) / "generality",
+        )
+        print(run_generality(config, progress=not args.quiet).markdown())
     print(f"tables written to {args.out}/")
 
 
@@ -459,9 +486,28 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument(
         "table",
         nargs="+",
-        help="table names, or all (an unknown name lists them; tables run together share runs)",
+        help="table names, all (the paper's tables; an unknown name lists them; tables run "
+        "together share runs), or generality (the discovery benchmark, into OUT/generality/)",
     )
     b.add_argument("--quick", action="store_true", help="tiny scale, seconds (for tests)")
+    b.add_argument(
+        "--seeds",
+        type=int_in(1, 1000),
+        default=None,
+        help="run seeds 0 .. N-1; cells become mean ± std (worst) (default 1; generality 5)",
+    )
+    b.add_argument(
+        "--only", nargs="+", default=None, metavar="CASE", help="generality: these cases only"
+    )
+    b.add_argument(
+        "--samples", type=samples, default=None, help="generality: samples of every case"
+    )
+    b.add_argument(
+        "--sweep",
+        action="store_true",
+        help="generality: the smallest of 1,000 .. the case's samples at which every seed "
+        "meets the targets",
+    )
     b.add_argument("--out", default="runs/bench", help="results folder")
     b.add_argument("--quiet", action="store_true", help="no progress output")
 

@@ -355,6 +355,43 @@ def _endo_of(info: dict[str, Any]) -> int:
     return -1 if value is None else int(value)
 
 
+def discrete_action_count(space: gym.Space, what: str = "AC-State") -> int:
+    """The number of actions of ``space``, which must be ``Discrete`` starting at 0.
+
+    AC-State's inverse model classifies the action taken, so every rollout, pretraining
+    and dataset goes through this check first; ``what`` names the caller in the error.
+
+    Raises:
+        TypeError: not a ``Discrete`` space (a ``Box`` gets the discretising wrapper).
+        ValueError: a ``Discrete`` space not starting at 0.
+
+    Example:
+        >>> discrete_action_count(gym.spaces.Discrete(4))
+        4
+        >>> discrete_action_count(gym.spaces.Box(-2.0, 2.0, (1,)))  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        TypeError: AC-State needs a Discrete action space ...got Box(-2.0, 2.0, (1,), float32);...
+    """
+    fix = "wrap the env so that its action space is Discrete (a gymnasium.ActionWrapper)"
+    if isinstance(space, gym.spaces.Box) and hasattr(gym.wrappers, "DiscretizeAction"):
+        fix = (
+            "wrap the env first, e.g. gymnasium.wrappers.DiscretizeAction(env, bins=5) "
+            "(bins per action dimension)"
+        )
+    if not isinstance(space, gym.spaces.Discrete):
+        raise TypeError(
+            f"{what} needs a Discrete action space (the inverse model predicts which action "
+            f"was taken), got {space}; {fix}"
+        )
+    if int(space.start) != 0:
+        raise ValueError(
+            f"{what} needs a Discrete action space starting at 0, got {space}; wrap the env "
+            "so that its actions are 0 .. n-1 (a gymnasium.ActionWrapper)"
+        )
+    return int(space.n)
+
+
 def collect_random(
     env: gym.Env,
     n_steps: int,
@@ -369,13 +406,9 @@ def collect_random(
     the env provides them. A custom ``policy(obs, rng) -> action`` may replace the uniform
     one; its actions are then not marked random.
     """
-    if not isinstance(env.action_space, gym.spaces.Discrete):
-        raise TypeError(
-            f"AC-State needs a Discrete action space to predict actions, got {env.action_space}"
-        )
+    n_actions = discrete_action_count(env.action_space)
     if n_steps < 1:
         raise ValueError(f"n_steps must be >= 1, got {n_steps}")
-    n_actions = int(env.action_space.n)
     # The policy's stream must be independent of the env's: reset(seed=s) seeds the env
     # with SeedSequence(s), so default_rng(s) here would replay the env's own draws as
     # actions (exogenous agents would copy the controlled action). A spawned child

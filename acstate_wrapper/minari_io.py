@@ -36,7 +36,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from acstate_wrapper.data import Trajectory
+from acstate_wrapper.data import Trajectory, discrete_action_count
 
 if TYPE_CHECKING:
     from minari import MinariDataset
@@ -124,11 +124,7 @@ def trajectory_from_minari(
         ValueError: the dataset has no episodes.
     """
     dataset = load_minari(dataset_or_id)
-    if not isinstance(dataset.action_space, spaces.Discrete):
-        raise TypeError(
-            f"AC-State needs a Discrete action space, but dataset {dataset.id!r} has "
-            f"{dataset.action_space}"
-        )
+    discrete_action_count(dataset.action_space, f"AC-State (dataset {dataset.id!r})")
     if not isinstance(dataset.observation_space, spaces.Box):
         raise TypeError(
             f"AC-State reads array observations (a Box space), but dataset {dataset.id!r} "

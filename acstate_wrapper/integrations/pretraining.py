@@ -13,7 +13,7 @@ import numpy as np
 from gymnasium import spaces
 
 from acstate_wrapper.checkpoint import save_model
-from acstate_wrapper.data import Trajectory, collect_random
+from acstate_wrapper.data import Trajectory, collect_random, discrete_action_count
 from acstate_wrapper.integrations.encoder_source import PathLike
 from acstate_wrapper.training.trainer import TrainConfig, train
 from exo_envs.validation import check_int
@@ -58,14 +58,11 @@ def pretrain_encoder(
         ``config.json`` records the pretraining settings under ``extra["pretrain"]``.
 
     Raises:
-        TypeError: the action space is not ``Discrete`` or the observations are not ``Box``.
+        TypeError: the action space is not ``Discrete`` (see
+            :func:`~acstate_wrapper.data.discrete_action_count`) or the observations are
+            not ``Box``.
     """
-    if not isinstance(env.action_space, spaces.Discrete):
-        raise TypeError(
-            f"pretraining an AC-State encoder needs a Discrete action space (the inverse "
-            f"model predicts the action), got {env.action_space}; pass a checkpoint trained "
-            "elsewhere, or discretise the actions first (e.g. a gymnasium ActionWrapper)"
-        )
+    discrete_action_count(env.action_space, "pretraining an AC-State encoder")
     if not isinstance(env.observation_space, spaces.Box):
         raise TypeError(
             f"AC-State encodes Box observations, got {env.observation_space}; flatten or "

@@ -38,7 +38,7 @@ import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
-from acstate_wrapper.data import Trajectory, TrajectoryRecorder
+from acstate_wrapper.data import Trajectory, TrajectoryRecorder, discrete_action_count
 from acstate_wrapper.ground_truth import GroundTruth, ground_truth_of
 from acstate_wrapper.jobs.planning_trials import PlanningResult, planning_success
 from acstate_wrapper.jobs.reports import ExploreProgress, ExploreReport, exploration_markdown
@@ -139,9 +139,7 @@ def explore(
         trajectory (exploration budget plus held-out block) and the report.
     """
     config = config or ExploreConfig()
-    if not isinstance(env.action_space, gym.spaces.Discrete):
-        raise TypeError(f"exploration needs a Discrete action space, got {env.action_space}")
-    n_actions = int(env.action_space.n)
+    n_actions = discrete_action_count(env.action_space, "exploration")
     timings = {"collect": 0.0, "train": 0.0}
     rng = np.random.default_rng(np.random.SeedSequence(config.seed).spawn(1)[0])
     obs, info = env.reset(seed=config.seed)

@@ -26,7 +26,12 @@ is adding one entry.
 
 Tables requested together (``acstate bench codes samples``, or ``all``) share their runs:
 AC-State's exploration at 80 codes serves ``codes``, ``samples`` and the AC-State row of
-``mazes``.
+``mazes``. ``--seeds N`` runs each table with seeds ``0 .. N-1`` (each seed's table in
+``seed_<s>/``) and reports every measured cell as mean ± standard deviation and the
+worst seed (:func:`~acstate_wrapper.jobs.tables.result.over_seeds`).
+
+``acstate bench generality`` is not a paper table: it is the discovery benchmark of
+:mod:`acstate_wrapper.jobs.generality`.
 
 Example:
     >>> sorted(TABLES)
@@ -42,7 +47,8 @@ from acstate_wrapper.jobs.tables.acdf import acdf_table
 from acstate_wrapper.jobs.tables.arm import arm_table
 from acstate_wrapper.jobs.tables.house import house_table
 from acstate_wrapper.jobs.tables.mazes import _EXPLORATIONS, codes_table, mazes_table, samples_table
-from acstate_wrapper.jobs.tables.result import Table, TableResult
+from acstate_wrapper.jobs.tables.result import Table, TableResult, over_seeds
+from exo_envs.validation import check_int
 
 DEFAULT_OUT = Path("runs/bench")
 
@@ -64,7 +70,10 @@ TABLES: dict[str, Table] = {
 def get_table(name: str) -> Table:
     """The registered table ``name``; unknown names list the valid ones."""
     if name not in TABLES:
-        raise ValueError(f"unknown table {name!r}; choose one of {[*sorted(TABLES), 'all']}")
+        raise ValueError(
+            f"unknown table {name!r}; choose one of {[*sorted(TABLES), 'all']} "
+            "(or generality, the discovery benchmark)"
+        )
     return TABLES[name]
 
 
@@ -73,19 +82,28 @@ def run_tables(
     quick: bool = False,
     out: str | Path = DEFAULT_OUT,
     progress: bool = True,
+    seeds: int = 1,
 ) -> list[TableResult]:
-    """Run table ``name`` (several names, or ``"all"``), write their files under ``out``,
-    return the results. Tables run together share their exploration runs."""
+    """Run table ``name`` (several names, or ``"all"``) with seeds ``0 .. seeds-1``, write
+    their files under ``out``, return the results (over seeds: :func:`over_seeds`).
+    Tables run together share their exploration runs."""
     requested = [name] if isinstance(name, str) else list(name)
     names = sorted(TABLES) if "all" in requested else requested
     for table_name in names:
         get_table(table_name)
+    seeds = check_int(seeds, "seeds", low=1)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     results = []
     try:
         for table_name in dict.fromkeys(names):
-            result = TABLES[table_name].run(quick, out, progress)
+            per_seed = []
+            for seed in range(seeds):
+                folder = out if seeds == 1 else out / f"seed_{seed}"
+                per_seed.append(TABLES[table_name].run(quick, folder, progress, seed))
+                if seeds > 1:
+                    per_seed[-1].write(folder)
+            result = over_seeds(per_seed, "" if seeds == 1 else "seed_0/")
             result.write(out)
             results.append(result)
     finally:

@@ -189,7 +189,9 @@ def learned_verdict(model, env: gym.Env) -> tuple[str, int]:
     return verdict(codes, np.tile(np.arange(n), 2)), len(np.unique(codes))
 
 
-def tabular_rows(scale: AcdfScale, progress: bool) -> tuple[list[dict[str, Any]], list[str]]:
+def tabular_rows(
+    scale: AcdfScale, progress: bool, seed: int = 0
+) -> tuple[list[dict[str, Any]], list[str]]:
     """A row per construction and horizon; notes with the timings."""
     rows, notes = [], []
     for run in CONSTRUCTION_RUNS:
@@ -203,9 +205,11 @@ def tabular_rows(scale: AcdfScale, progress: bool) -> tuple[list[dict[str, Any]]
         sampled = {}
         if scale.sampled_trials:
             start = time.perf_counter()
-            sampled = sampled_success(chain, max_k, run.sampled_steps, scale.sampled_trials)
+            sampled = sampled_success(
+                chain, max_k, run.sampled_steps, scale.sampled_trials, seed=seed
+            )
             sampled_s = time.perf_counter() - start
-        neural = _neural_verdicts(run, scale, max_k, progress)
+        neural = _neural_verdicts(run, scale, max_k, progress, seed)
         for k in range(1, max_k + 1):
             row: dict[str, Any] = {"method": f"{run.name} K={k}"}
             for objective in OBJECTIVES:
@@ -233,19 +237,19 @@ def tabular_rows(scale: AcdfScale, progress: bool) -> tuple[list[dict[str, Any]]
 
 
 def _neural_verdicts(
-    run: ConstructionRun, scale: AcdfScale, max_k: int, progress: bool
+    run: ConstructionRun, scale: AcdfScale, max_k: int, progress: bool, seed: int
 ) -> dict[tuple[str, int], str]:
     if scale.neural is None:
         return {}
     env, train_traj, held_out = collect_runs(
-        run.env_id, {}, scale.neural.samples, scale.neural.eval_samples, 0, progress=False
+        run.env_id, {}, scale.neural.samples, scale.neural.eval_samples, seed, progress=False
     )
     verdicts = {}
     for k in [k for k in run.neural_ks if k <= max_k] or [1]:
         base = replace(TABULAR_TRAIN, max_k=k, warmup_k=min(k, TABULAR_TRAIN.warmup_k))
         for objective in OBJECTIVES:
             result, *_ = train_and_score(
-                objective, base, scale.neural, env, train_traj, held_out, progress=False
+                objective, base, scale.neural, env, train_traj, held_out, False, seed
             )
             name, n_cells = learned_verdict(result.model, env)
             verdicts[(objective, k)] = f"{name} ({n_cells})"
@@ -270,18 +274,18 @@ def cart_exact_row(env: gym.Env, max_k: int) -> dict[str, Any]:
     return row
 
 
-def cart_rows(scale: AcdfScale, progress: bool) -> list[dict[str, Any]]:
+def cart_rows(scale: AcdfScale, progress: bool, seed: int = CART_SEED) -> list[dict[str, Any]]:
     """AC-State and ACDF on the periodic cart, with open-loop planning success."""
     env, train_traj, held_out = collect_runs(
-        CART_ENV_ID, CART_KWARGS, scale.cart.samples, scale.cart.eval_samples, CART_SEED, progress
+        CART_ENV_ID, CART_KWARGS, scale.cart.samples, scale.cart.eval_samples, seed, progress
     )
     table = env.unwrapped.endo_transition_table()
-    starts, goals, start_obs, goal_obs = planning_trials(scale.planning_trials)
+    starts, goals, start_obs, goal_obs = planning_trials(scale.planning_trials, seed)
     rows = []
     for objective in OBJECTIVES:
         start = time.perf_counter()
         result, metrics, train_codes, _ = train_and_score(
-            objective, CART_TRAIN, scale.cart, env, train_traj, held_out, progress
+            objective, CART_TRAIN, scale.cart, env, train_traj, held_out, progress, seed
         )
         model = result.model
         mdp = LatentMDP.from_codes(train_codes, train_traj.actions, model.n_codes, 2)
@@ -304,10 +308,12 @@ def cart_rows(scale: AcdfScale, progress: bool) -> list[dict[str, Any]]:
     return rows
 
 
-def planning_trials(n_trials: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def planning_trials(
+    n_trials: int, seed: int = CART_SEED
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Random start and goal positions and an observation of each (fresh distractors),
     from the held-out seed's generator."""
-    rng = np.random.default_rng(CART_SEED + HELD_OUT_SEED_OFFSET)
+    rng = np.random.default_rng(seed + HELD_OUT_SEED_OFFSET)
     env = make_env(CART_ENV_ID, CART_KWARGS)
     n = env.unwrapped.num_endo_states
     starts, goals = rng.integers(n, size=n_trials), rng.integers(n, size=n_trials)
@@ -333,24 +339,23 @@ def _reported(runs: tuple[ConstructionRun, ...]) -> dict[str, dict[str, str]]:
     return paper
 
 
-def acdf_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
+def acdf_table(quick: bool, out: Path, progress: bool = True, seed: int = 0) -> TableResult:
     """The tabular constructions (exact, sampled, neural) and the periodic cart."""
     scale = ACDF_QUICK if quick else ACDF_FULL
     start = time.perf_counter()
-    rows, notes = tabular_rows(scale, progress)
+    rows, notes = tabular_rows(scale, progress, seed)
     for row in rows:  # the cart's columns do not apply to the tabular rows
         row.update(dict.fromkeys(CART_COLUMNS, "-"))
     tabular_minutes = (time.perf_counter() - start) / 60
-    cart = cart_rows(scale, progress)
+    cart = cart_rows(scale, progress, seed)
     if not quick:
         cart.insert(0, cart_exact_row(make_env(CART_ENV_ID, CART_KWARGS), CART_TRAIN.max_k))
     for row in cart:
         for objective in OBJECTIVES:
             for kind in ("exact", "sampled", "neural"):
                 row.setdefault(f"{objective}_{kind}", "-")
-        row.update(
-            {key: format(row[key], fmt) if key in row else "-" for key, fmt in CART_COLUMNS.items()}
-        )
+        for key in CART_COLUMNS:
+            row.setdefault(key, "-")
     return TableResult(
         name="acdf",
         title="Multistep inverse is not all you need: AC-State against ACDF",
@@ -362,7 +367,7 @@ def acdf_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
             ("acdf_sampled", "ACDF sampled", "s"),
             ("acstate_neural", "AC-State neural", "s"),
             ("acdf_neural", "ACDF neural", "s"),
-            *[(key, heading, "s") for key, heading in CART_HEADINGS.items()],
+            *[(key, heading, CART_COLUMNS[key]) for key, heading in CART_HEADINGS.items()],
         ],
         rows=rows + cart,
         paper=_reported(CONSTRUCTION_RUNS),
@@ -379,7 +384,7 @@ def acdf_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
             "settings `TABULAR_TRAIN`). The paper column: the claims quoted in issue 16.",
             *notes,
             f"Tabular part: {tabular_minutes:.1f} minutes. Cart: `{CART_ENV_ID}` with "
-            f"`{CART_KWARGS}`, {scale.cart.samples} random-policy samples, seed {CART_SEED}, "
+            f"`{CART_KWARGS}`, {scale.cart.samples} random-policy samples, seed {seed}, "
             f"K={CART_TRAIN.max_k}, {CART_TRAIN.bottleneck.n_codes} codes; accuracy, DDE and "
             f"parsimony on {scale.cart.eval_samples} held-out steps; planning: successes of "
             f"{scale.planning_trials} open-loop plans between random start and goal "

@@ -58,18 +58,18 @@ the middle row are not yet apart, k-means gives them shared codes, and the froze
 encoder keeps them merged (seed 1: 82.5% accuracy, 26.4% DDE; with 1,200: 99.9%, 0.49%)."""
 
 
-def arm_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
+def arm_table(quick: bool, out: Path, progress: bool = True, seed: int = ARM_SEED) -> TableResult:
     """Robot-arm table: AC-State and every baseline on the same data, encoder, bottleneck."""
     scale = ARM_QUICK if quick else ARM_FULL
     env, train_traj, held_out = collect_runs(
-        ARM_ENV_ID, {}, scale.samples, scale.eval_samples, ARM_SEED, progress
+        ARM_ENV_ID, {}, scale.samples, scale.eval_samples, seed, progress
     )
     assert train_traj.endo_states is not None and held_out.endo_states is not None
     # the held-out run again through both cameras: its front half is the same frames
     both = collect_random(
         make_env(ARM_ENV_ID, {"camera": "both"}),
         scale.figure_steps,
-        seed=ARM_SEED + HELD_OUT_SEED_OFFSET,
+        seed=seed + HELD_OUT_SEED_OFFSET,
         progress=False,
     )
     side = both.observations.shape[1]
@@ -79,7 +79,7 @@ def arm_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
         spec = get_objective(name)
         start = time.perf_counter()
         result, metrics, train_codes, test_codes = train_and_score(
-            name, ARM_TRAIN, scale, env, train_traj, held_out, progress
+            name, ARM_TRAIN, scale, env, train_traj, held_out, progress, seed
         )
         means = code_mean_observations(train_codes, train_traj.observations, result.model.n_codes)
         recon = means[result.model.encode(fronts)].round().astype(np.uint8)
@@ -123,7 +123,7 @@ def arm_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
         paper=ARM_PAPER,
         notes=[
             f"`{ARM_ENV_ID}` (64x64 front camera, every distractor on), {scale.samples} "
-            f"random-policy samples, seed {ARM_SEED}, at most {scale.steps} gradient steps per "
+            f"random-policy samples, seed {seed}, at most {scale.steps} gradient steps per "
             f"method; metrics on a fresh held-out trajectory of {scale.eval_samples} steps.",
             "Every method shares the CNN encoder, Gaussian bottleneck and 32-code VQ; only "
             "the objective differs. Reconstruction error: RMSE (pixel units, 0-255) of the "

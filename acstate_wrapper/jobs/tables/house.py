@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from acstate_wrapper.data import Trajectory
 from acstate_wrapper.jobs.discover import collect_runs
 from acstate_wrapper.jobs.tables.result import Scale, TableResult, train_and_score
 from acstate_wrapper.metrics import (
@@ -52,14 +53,36 @@ HOUSE_BASELINE_TRAIN = replace(HOUSE_TRAIN, kl_weight=TrainConfig.kl_weight)
 and the forward model collapse to a single code)."""
 
 
-def house_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
+def exo_noise_figures(
+    train_traj: Trajectory, held_out: Trajectory, train_codes: np.ndarray, test_codes: np.ndarray
+) -> dict[str, float]:
+    """How little the codes tell the exogenous state (the camera elevation), in %.
+
+    ``exo_probe``: held-out accuracy of the best probe from a code to the elevation
+    (each code's most frequent elevation on the training run); ``exo_ignoring``: the
+    paper's exogenous-noise-ignoring accuracy of that probe, against the chance level
+    of the elevations seen in training.
+    """
+    if train_traj.exo_states is None or held_out.exo_states is None:
+        raise ValueError("exo-noise figures need info['exo_state'] on both trajectories")
+    probe = exo_probe_accuracy(train_codes, train_traj.exo_states, test_codes, held_out.exo_states)
+    n_values = len(np.unique(train_traj.exo_states))
+    return {
+        "exo_ignoring": 100 * exo_ignoring_accuracy(probe, n_values),
+        "exo_probe": 100 * probe,
+    }
+
+
+def house_table(
+    quick: bool, out: Path, progress: bool = True, seed: int = HOUSE_SEED
+) -> TableResult:
     """House navigation (the paper's Matterport experiment): viewpoint accuracy,
     exogenous-noise-ignoring accuracy, state parsimony and DDE of each method."""
     scale = HOUSE_QUICK if quick else HOUSE_FULL
     env, train_traj, held_out = collect_runs(
-        HOUSE_ENV_ID, HOUSE_KWARGS, scale.samples, scale.eval_samples, HOUSE_SEED, progress
+        HOUSE_ENV_ID, HOUSE_KWARGS, scale.samples, scale.eval_samples, seed, progress
     )
-    assert train_traj.exo_states is not None and held_out.exo_states is not None
+    assert train_traj.exo_states is not None
     n_elevations = len(np.unique(train_traj.exo_states))
     rows = []
     for name in HOUSE_METHODS:
@@ -72,19 +95,16 @@ def house_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
             train_traj,
             held_out,
             progress,
-        )
-        probe = exo_probe_accuracy(
-            train_codes, train_traj.exo_states, test_codes, held_out.exo_states
+            seed,
         )
         rows.append(
             {
                 "method": get_objective(name).label,
                 "objective": name,
                 "accuracy": 100 * metrics.accuracy,
-                "exo_ignoring": 100 * exo_ignoring_accuracy(probe, n_elevations),
+                **exo_noise_figures(train_traj, held_out, train_codes, test_codes),
                 "parsimony": metrics.parsimony,
                 "dde": metrics.dynamics_error,
-                "exo_probe": 100 * probe,
                 "codes_used": metrics.codes_used,
                 "minutes": (time.perf_counter() - start) / 60,
             }
@@ -109,7 +129,7 @@ def house_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
         notes=[
             f"`{HOUSE_ENV_ID}` with `{json.dumps(HOUSE_KWARGS)}` "
             f"({env.unwrapped.num_endo_states} viewpoints, {n_elevations} camera elevations "
-            f"redrawn every step), {scale.samples} random-policy samples, seed {HOUSE_SEED}, "
+            f"redrawn every step), {scale.samples} random-policy samples, seed {seed}, "
             f"at most {scale.steps} gradient steps per method; metrics on a fresh held-out "
             f"trajectory of {scale.eval_samples} steps.",
             "Every method shares the MLP encoder, Gaussian bottleneck and 32-code VQ; only "

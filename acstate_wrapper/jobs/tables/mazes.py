@@ -58,9 +58,11 @@ class ExploreScale(Scale):
     refit_every: int = ExploreConfig.refit_every
     refit_steps: int = ExploreConfig.refit_steps
 
-    def config(self, n_codes: int, objective: str = "acstate") -> ExploreConfig:
-        """Planned exploration at this scale with ``n_codes`` codes, trained on ``objective``."""
+    def config(self, n_codes: int, objective: str = "acstate", seed: int = 0) -> ExploreConfig:
+        """Planned exploration at this scale with ``n_codes`` codes, trained on ``objective``,
+        seeded with ``seed``."""
         base = ExploreConfig(
+            seed=seed,
             samples=self.samples,
             initial_random=self.initial_random,
             refit_every=self.refit_every,
@@ -145,11 +147,11 @@ EXPLORE_COLUMNS = [
 """The columns after states explored in the baselines and codes tables."""
 
 
-def _maze_notes(scale: ExploreScale, n_codes: str) -> str:
+def _maze_notes(scale: ExploreScale, n_codes: str, seed: int) -> str:
     return (
         f"`{MAZE_ENV_ID}` with `{json.dumps(MAZE_KWARGS)}` (68 cells, eight exogenous mazes, "
         f"2 reset actions of 6), planned exploration (Algorithm 2) with {scale.samples} "
-        f"samples, seed {ExploreConfig.seed}, {n_codes}: {scale.initial_random} random "
+        f"samples, seed {seed}, {n_codes}: {scale.initial_random} random "
         f"steps, then goal-seeking blocks of {scale.refit_every} steps or more between "
         f"refits ({scale.steps} gradient steps for the first fit, {scale.refit_steps} for "
         "each warm-started refit). States explored: distinct true cells visited within the "
@@ -158,13 +160,13 @@ def _maze_notes(scale: ExploreScale, n_codes: str) -> str:
     )
 
 
-def mazes_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
+def mazes_table(quick: bool, out: Path, progress: bool = True, seed: int = 0) -> TableResult:
     """Reset-maze baselines: states explored and held-out DDE when each objective's encoder
     drives the exploration."""
     scale = MAZE_QUICK if quick else MAZE_FULL
     rows = []
     for name in MAZE_METHODS:
-        row = explore_maze(scale.config(MAZE_CODES, name), progress)
+        row = explore_maze(scale.config(MAZE_CODES, name, seed), progress)
         rows.append({"method": get_objective(name).label, **row})
     return TableResult(
         name="mazes",
@@ -177,7 +179,7 @@ def mazes_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
         rows=rows,
         paper=MAZES_PAPER,
         notes=[
-            _maze_notes(scale, f"{MAZE_CODES} codes"),
+            _maze_notes(scale, f"{MAZE_CODES} codes", seed),
             "Every method shares the tile-token encoder, Gaussian bottleneck and VQ, the "
             "data pipeline (pairs from the goal-seeking trajectories' random actions) and "
             "the planner; only the objective differs. The paper has no 1-step inverse row.",
@@ -185,11 +187,11 @@ def mazes_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
     )
 
 
-def codes_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
+def codes_table(quick: bool, out: Path, progress: bool = True, seed: int = 0) -> TableResult:
     """The codes ablation: AC-State's planned exploration with 50 to 80 codes."""
     scale = MAZE_QUICK if quick else MAZE_FULL
     rows = [
-        {"method": str(n_codes), **explore_maze(scale.config(n_codes), progress)}
+        {"method": str(n_codes), **explore_maze(scale.config(n_codes, seed=seed), progress)}
         for n_codes in CODES
     ]
     return TableResult(
@@ -204,7 +206,7 @@ def codes_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
         paper=CODES_PAPER,
         row_heading="codes",
         notes=[
-            _maze_notes(scale, "AC-State with each code count"),
+            _maze_notes(scale, "AC-State with each code count", seed),
         ],
     )
 
@@ -229,10 +231,10 @@ def progress_rows(records: list[dict[str, int]], counts: list[int]) -> list[dict
     return rows
 
 
-def samples_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
+def samples_table(quick: bool, out: Path, progress: bool = True, seed: int = 0) -> TableResult:
     """Exploration progress: states explored and codes used as the samples grow."""
     scale = MAZE_QUICK if quick else MAZE_FULL
-    run = explore_maze(scale.config(MAZE_CODES), progress)
+    run = explore_maze(scale.config(MAZE_CODES, seed=seed), progress)
     rows = progress_rows(run["progress"], [int(n) for n in SAMPLES_PAPER])
     return TableResult(
         name="samples",
@@ -246,8 +248,9 @@ def samples_table(quick: bool, out: Path, progress: bool = True) -> TableResult:
         rows=rows,
         paper=SAMPLES_PAPER,
         row_heading="samples",
+        better={"fitted_at": "neither"},
         notes=[
-            _maze_notes(scale, f"AC-State with {MAZE_CODES} codes"),
+            _maze_notes(scale, f"AC-State with {MAZE_CODES} codes", seed),
             "Each row is the progress record of the last refit at or before its sample "
             f"count (refits come every {scale.refit_every} samples while they find new "
             "codes, then less often): true states visited by then and codes the fitted "

@@ -1,10 +1,10 @@
-"""A measured table and its Markdown/JSON files; the budget of a table; training and
-scoring one objective for a table."""
+"""A measured table and its Markdown/JSON files, over one seed or several; the budget of
+a table; training and scoring one objective for a table."""
 
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -14,9 +14,8 @@ import numpy as np
 
 from acstate_wrapper.data import Trajectory
 from acstate_wrapper.jobs.discover import score
-from acstate_wrapper.metrics import (
-    DiscoveryMetrics,
-)
+from acstate_wrapper.jobs.seeds import DIRECTIONS, Better, aggregate_rows, spread_cell
+from acstate_wrapper.metrics import DiscoveryMetrics
 from acstate_wrapper.training.trainer import TrainConfig, TrainResult, train
 
 
@@ -38,6 +37,9 @@ class TableResult:
             has a number for in some row (a paper that reports a column only as a figure
             lists it here, and every cell of its paper column prints "-").
         row_heading: the heading of the first column (what a row is).
+        better: the direction of columns whose worst seed is not their lowest value,
+            beyond :data:`~acstate_wrapper.jobs.seeds.DIRECTIONS` (DDE, minutes, codes).
+        seeds: how many seeds the rows summarise (see :func:`over_seeds`).
     """
 
     name: str
@@ -50,6 +52,8 @@ class TableResult:
     figures: list[str] = field(default_factory=list)
     paper_keys: list[str] | None = None
     row_heading: str = "method"
+    better: dict[str, Better] = field(default_factory=dict)
+    seeds: int = 1
 
     def markdown(self) -> str:
         in_paper = (
@@ -74,7 +78,7 @@ class TableResult:
             paper = self.paper.get(row["method"], {})
             cells = [row["method"]]
             for key, _, fmt in self.columns:
-                cells.append(format(row[key], fmt))
+                cells.append(spread_cell(row.get(key), row.get("spread", {}).get(key), fmt))
                 if key in in_paper:
                     cells.append(format(paper[key], fmt) if key in paper else "-")
             lines.append("| " + " | ".join(cells) + " |")
@@ -92,12 +96,39 @@ class TableResult:
         return md, js
 
 
+def over_seeds(results: Sequence[TableResult], figure_folder: str = "") -> TableResult:
+    """One table from the same table measured with each seed: every measured cell the
+    mean ± standard deviation (worst seed) of its rows found in every seed; notes and
+    figures those of the first seed (figures under ``figure_folder``)."""
+    first = results[0]
+    if len(results) == 1:
+        return first
+    rows = aggregate_rows([result.rows for result in results], first.better)
+    better = {**DIRECTIONS, **first.better}
+    highest = [heading for key, heading, _ in first.columns if better.get(key) == "lower"]
+    note = (
+        f"Each measured cell: mean ± sample standard deviation over seeds 0-{len(results) - 1}, "
+        "the worst seed in brackets (the lowest value"
+        + (f"; the highest of {', '.join(highest)}" if highest else "")
+        + f"). Rows found in every seed: {len(rows)} of {len(first.rows)}. The notes below "
+        "describe seed 0."
+    )
+    return replace(
+        first,
+        command=f"{first.command} --seeds {len(results)}",
+        rows=rows,
+        notes=[note, *first.notes],
+        figures=[f"{figure_folder}{name}" for name in first.figures],
+        seeds=len(results),
+    )
+
+
 @dataclass(frozen=True)
 class Table:
-    """A registered table: ``run(quick, out, progress) -> TableResult``."""
+    """A registered table: ``run(quick, out, progress, seed) -> TableResult``."""
 
     summary: str
-    run: Callable[[bool, Path, bool], TableResult]
+    run: Callable[[bool, Path, bool, int], TableResult]
 
 
 def train_and_score(
@@ -108,12 +139,16 @@ def train_and_score(
     train_traj: Trajectory,
     held_out: Trajectory,
     progress: bool,
+    seed: int = 0,
 ) -> tuple[TrainResult, DiscoveryMetrics, np.ndarray, np.ndarray]:
-    """Train ``objective`` with ``base`` at ``scale``'s budget; score it on ``held_out``.
+    """Train ``objective`` with ``base`` at ``scale``'s budget (and training ``seed``);
+    score it on ``held_out``.
 
     Returns the training result, the held-out metrics and the codes of both runs.
     """
-    config = replace(base, objective=objective, steps=scale.steps, batch_size=scale.batch_size)
+    config = replace(
+        base, objective=objective, steps=scale.steps, batch_size=scale.batch_size, seed=seed
+    )
     result = train(train_traj, config, env.observation_space, progress=progress)
     metrics, _, train_codes, test_codes = score(result.model, train_traj, held_out, env)
     return result, metrics, train_codes, test_codes
