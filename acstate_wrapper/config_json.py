@@ -102,6 +102,13 @@ def _value(hint: Any, value: Any, where: str, key: str) -> Any:
         if not isinstance(value, list):
             raise _wrong(key, f"a list of {_name(args[0])}", value, where)
         return tuple(_value(args[0], v, where, f"{key}[{i}]") for i, v in enumerate(value))
+    if origin is tuple:  # a fixed length, one type each
+        if not isinstance(value, list) or len(value) != len(args):
+            raise _wrong(key, f"a list of {len(args)} values", value, where)
+        return tuple(
+            _value(a, v, where, f"{key}[{i}]")
+            for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
     if origin is typing.Literal:
         if value not in args:
             raise ValueError(f"{where}: key {key!r} must be one of {list(args)}, got {value!r}")

@@ -19,7 +19,6 @@ Run:
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
 from pathlib import Path
 
 import gymnasium as gym
@@ -34,8 +33,7 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.env_util import make_vec_env
 
 import exo_envs  # noqa: F401  (registers the envs)
-from acstate_wrapper import ACStateObservation, VecACStateObservation
-from acstate_wrapper.jobs.tables.arm import ARM_FULL, ARM_TRAIN
+from acstate_wrapper import ACStateObservation, TrainConfig, VecACStateObservation
 
 ENV_ID = "ExoEnvs/DistractorArmGoal-v0"
 
@@ -44,7 +42,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--pretrain-steps", type=int, default=10_000)
     parser.add_argument(
-        "--train-steps", type=int, default=ARM_FULL.steps, help="encoder gradient steps"
+        "--train-steps", type=int, default=TrainConfig.steps, help="encoder gradient steps"
     )
     parser.add_argument("--chunk", type=int, default=2000, help="DQN steps between evaluations")
     parser.add_argument("--chunks", type=int, default=8)
@@ -60,11 +58,10 @@ def main() -> None:
         args.episodes = 1
     args.out.mkdir(parents=True, exist_ok=True)
 
-    # the settings of `acstate bench arm` (diameter 4, 32 codes, 32x32 CNN input)
-    config = replace(
-        ARM_TRAIN,
+    # the default configuration, as `acstate bench arm` trains it
+    config = TrainConfig(
         steps=args.train_steps,
-        batch_size=32 if args.quick else 128,
+        batch_size=32 if args.quick else TrainConfig.batch_size,
         seed=args.seed,
         num_threads=1,
     )

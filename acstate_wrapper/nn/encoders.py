@@ -54,8 +54,8 @@ class EncoderConfig:
     token_dim: int = 64
     mixer_depth: int = 2
     token_mixing: bool = False
-    cnn_input: int = 64
-    cnn_channels: tuple[int, int, int, int] = (32, 64, 64, 64)
+    cnn_input: int = 32
+    cnn_channels: tuple[int, int, int, int] = (16, 32, 64, 64)
 
 
 def default_encoder_kind(obs_shape: tuple[int, ...]) -> str:

@@ -17,6 +17,7 @@ vectors, so the head's view of a code is that layer's response to it).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,12 +27,23 @@ import torch.nn.functional as F
 from acstate_wrapper.data import Trajectory, eligible_steps
 from acstate_wrapper.nn.model import ACStateModel
 
-MERGE_TOLERANCE = 0.05
-"""Nats: the largest rise of the held-out inverse loss, per pair whose code changes, at
-which two codes count as one. Codes of one state (split by exogenous noise) change the
-loss by hundredths at most (measured on a noisy line: 0.003 reporting the rarer code's
-pairs as the common code, 0.033 the other way), codes of neighbouring states by tenths
-to nats at short horizons, where one step tells the action (1.1 to 2.3 there)."""
+MERGE_TOLERANCE = 0.12
+"""The largest rise of the held-out inverse loss, per pair whose code changes, at which
+two codes count as one, as a fraction of the action information those pairs carry
+(chance ``log(n_actions)`` minus their loss at short horizons). Relative, because a head
+that has learned little tells even different states apart by little (short training
+runs, rarely seen states), and an absolute tolerance would merge them. Measured on
+seed 0 (both directions of each merge, horizons up to 4): NineMaze grid's 36 states
+stay apart up to 0.12 and first merge at 0.2; the arm's 128 codes merge to 12 for its
+9 states at 0.12 and to 10 at 0.3. The safe side is kept: a merge of two states costs
+accuracy, a leftover split only parsimony."""
+MIN_EVIDENCE = 32
+"""Short-horizon pairs a code must touch for a merge test on a part. With little
+evidence a code can seem to merge with anything: NineMaze, a one-step code of one state
+lowered the loss when reported as its neighbour; planned exploration of a 17-cell
+corridor (one random action per plan, 150-step refits) merged 3 cells at 32 pairs and
+none at 128. Codes with less held-out evidence are tested on the training part, where
+their state has four times the steps."""
 CANDIDATES = 8
 """Codes tested as merge targets of each code: its nearest as the inverse head sees them."""
 MAX_PAIRS = 200_000
@@ -119,11 +131,24 @@ class _InverseScorer:
         return {int(code): codes[row] for code, row in zip(codes, order, strict=True)}
 
 
+def _evidence(triples: _Triples) -> dict[int, float]:
+    """Short-horizon pairs touching each code (a pair from a code to itself once)."""
+    short = triples.short
+    pairs = triples.counts[short].sum(axis=1)
+    now, later = triples.now[short], triples.later[short]
+    touched = np.concatenate([now, later[later != now]])
+    weights = np.concatenate([pairs, pairs[later != now]])
+    codes, inverse = np.unique(touched, return_inverse=True)
+    totals = np.bincount(inverse.ravel(), weights=weights)
+    return dict(zip(codes.tolist(), totals.tolist(), strict=True))
+
+
 def _rises(
     scorer: _InverseScorer, triples: _Triples, base: np.ndarray, code: int, into: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, float]:
     """Loss rise per touched pair (short horizons, all horizons) of reporting ``code`` as
-    each code of ``into``."""
+    each code of ``into``, and the action information of the touched short pairs: chance
+    minus their loss, per pair."""
     touched = np.flatnonzero((triples.now == code) | (triples.later == code))
     n_into = len(into)
     now = np.repeat(triples.now[None, touched], n_into, 0)
@@ -136,32 +161,41 @@ def _rises(
     rise = merged.reshape(n_into, -1) - base[touched][None]
     pairs = counts.sum(axis=1)
     short = triples.short[touched]
-    rise_short = rise[:, short].sum(axis=1) / max(1.0, pairs[short].sum())
+    n_short = max(1.0, pairs[short].sum())
+    rise_short = rise[:, short].sum(axis=1) / n_short
     rise_all = rise.sum(axis=1) / max(1.0, pairs.sum())
-    return rise_short, rise_all
+    chance = math.log(triples.counts.shape[1])
+    information = chance - base[touched][short].sum() / n_short
+    return rise_short, rise_all, information
 
 
 def _merge_round(
     scorer: _InverseScorer, triples: _Triples, tolerance: float, movable: set[int] | None
 ) -> list[tuple[int, int]]:
-    """The merges of one round: each code at most once, smallest rise first (a merge is
-    tested both ways: reporting ``a`` as ``b`` or ``b`` as ``a``); only codes in
-    ``movable`` (None: any) merge into another."""
-    present = np.unique(np.concatenate([triples.now, triples.later]))
+    """The merges of one round: each code at most once, smallest rise first. A merge must
+    pass both ways (reporting ``a`` as ``b`` and ``b`` as ``a``: a head that has learned
+    little of one code can make one way look free); with ``movable``, only those codes
+    merge, into codes that stay, and one way is tested."""
+    evidence = _evidence(triples)
+    present = np.array(sorted(code for code, n in evidence.items() if n >= MIN_EVIDENCE))
     if len(present) < 2:
         return []
     base = scorer.nll(triples.now, triples.later, triples.k, triples.counts)
     neighbours = scorer.neighbours(present, min(CANDIDATES, len(present) - 1))
-    proposals = []
+    relative: dict[tuple[int, int], float] = {}
     for code in present.tolist():
         if movable is not None and code not in movable:
             continue
         into = neighbours[code]
-        rise_short, rise_all = _rises(scorer, triples, base, code, into)
-        rise = np.maximum(rise_short, rise_all)
-        best = int(rise.argmin())
-        if rise[best] <= tolerance:
-            proposals.append((float(rise[best]), code, int(into[best])))
+        rise_short, rise_all, information = _rises(scorer, triples, base, code, into)
+        rise = np.maximum(rise_short, rise_all) / max(information, 1e-9)
+        relative.update({(code, int(b)): float(r) for b, r in zip(into, rise, strict=True)})
+    proposals = []
+    for (code, into), rise in relative.items():
+        # both ways where both codes are tested; one way where only ``code`` may move
+        back = relative.get((into, code), rise if movable is not None else math.inf)
+        if max(rise, back) <= tolerance:
+            proposals.append((max(rise, back), code, into))
     merges, involved = [], set()
     for _, code, into in sorted(proposals):
         if code not in involved and into not in involved:
@@ -179,14 +213,16 @@ def merge_indistinguishable(
     training: Trajectory | None = None,
 ) -> MergeReport:
     """Merge, round after round, codes whose merge raises the inverse loss of
-    ``held_out`` by at most ``tolerance`` nats per pair they touch, both at horizons up
+    ``held_out``, per pair they touch, by at most ``tolerance`` times the action
+    information of those pairs (chance minus their loss; see :data:`MERGE_TOLERANCE`),
+    both at horizons up
     to ``short_k`` and up to ``max_k``; return what changed (codes on both parts).
 
-    Codes that ``held_out`` never shows (rare states, or codes of the training block
-    alone) have no held-out evidence; with ``training`` they are tested on it instead
-    (a head that fits its training data tells codes apart there at least as well as on
-    held-out data, so that test merges no more). A codebook that cannot merge (finite
-    scalar quantization) is left as it is.
+    Codes that ``held_out`` shows too little (fewer than :data:`MIN_EVIDENCE` pairs:
+    rare states, or codes of the training block alone) are tested on ``training``
+    instead, if given (a head that fits its training data tells codes apart there at
+    least as well as on held-out data, so that test merges no more). A codebook that
+    cannot merge (finite scalar quantization) is left as it is.
     """
     quantizer = model.quantizer
     was_training = model.training
@@ -198,12 +234,19 @@ def merge_indistinguishable(
         return MergeReport(before, before, 0)
     scorer = _InverseScorer(model)
     rounds = 0
+    movable: set[int] | None = None
     for index, part in enumerate(parts):
-        movable = None if index == 0 else set(codes[index].tolist()) - set(codes[0].tolist())
         t, k = all_pairs(part, max_k)
         while True:
             triples = _triples(codes[index], part, t, k, short_k, model.n_codes)
-            merges = _merge_round(scorer, triples, tolerance, movable)
+            if index == 0:  # the codes left for the training part: too little evidence
+                evidence = _evidence(triples)
+                movable = {
+                    code
+                    for code in np.unique(np.concatenate(codes)).tolist()
+                    if evidence.get(code, 0.0) < MIN_EVIDENCE
+                }
+            merges = _merge_round(scorer, triples, tolerance, None if index == 0 else movable)
             if not merges:
                 break
             rounds += 1

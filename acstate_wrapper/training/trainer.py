@@ -106,13 +106,14 @@ class TrainConfig:
         merge_tolerance: codes closer than this many noise standard deviations of the
             Gaussian bottleneck are merged at every validation (they carry nothing the
             inverse model can tell apart).
-        capacity_tolerance: nats of held-out inverse loss (at short horizons) that
-            quantizing the features may cost: the codebook starts at
-            ``bottleneck.n_codes`` codes and doubles while it costs more (capacity
-            follows the data).
+        capacity_tolerance: the held-out inverse loss (at short horizons) that
+            quantizing the features may cost, as a fraction of the chance loss
+            ``log(n_actions)``: the codebook starts at ``bottleneck.n_codes`` codes and
+            doubles while it costs more (capacity follows the data).
         parsimony_tolerance: after training, two codes merge when reporting one for
-            the other raises the held-out inverse loss by less than this, in nats per
-            pair they touch (see :mod:`acstate_wrapper.training.parsimony`).
+            the other raises the held-out inverse loss by less than this fraction of
+            ``log(n_actions)`` per pair they touch (see
+            :mod:`acstate_wrapper.training.parsimony`).
         merge_codes: run that final merge test (objectives with an inverse model).
         restart_until: fraction of ``steps`` during which dead codes are restarted on
             random features (0: never; restarts late in training split states).
@@ -149,7 +150,7 @@ class TrainConfig:
     settle: float = 0.05
     finetune_lr: float = 0.0
     merge_tolerance: float = 0.5
-    capacity_tolerance: float = 0.02
+    capacity_tolerance: float = 0.015
     parsimony_tolerance: float = MERGE_TOLERANCE
     merge_codes: bool = True
     restart_until: float = 0.0
@@ -496,17 +497,19 @@ class Trainer:
     @torch.no_grad()
     def _start_codebook(self) -> None:
         """Start the codebook from k-means on features of evenly spaced steps, doubling
-        its size while quantizing costs more than ``capacity_tolerance`` of held-out inverse
-        loss (at most :data:`MAX_CODES`, and one code per :data:`STEPS_PER_CODE` steps
-        clustered). Then, if the encoder stays frozen, cache its output."""
+        its size while quantizing costs more held-out inverse loss than
+        ``capacity_tolerance`` allows (at most :data:`MAX_CODES`, and one code per
+        :data:`STEPS_PER_CODE` steps clustered). Then, if the encoder stays frozen, cache
+        its output."""
         model, config = self.model, self.config
         features = self._spread_features()
         limit = max(model.n_codes, min(MAX_CODES, len(features) // STEPS_PER_CODE))
+        tolerance = config.capacity_tolerance * math.log(model.config.n_actions)
         continuous = self.val_probe.short_inverse_loss(model) if self._trains_inverse else 0.0
         model.quantizer.initialise(features)
         grows = self._trains_inverse and hasattr(model.quantizer, "merge")
         while grows and 2 * model.n_codes <= limit:
-            if self.val_probe.short_inverse_loss(model) - continuous <= config.capacity_tolerance:
+            if self.val_probe.short_inverse_loss(model) - continuous <= tolerance:
                 break
             model.resize_codebook(2 * model.n_codes)
             model.quantizer.initialise(features)

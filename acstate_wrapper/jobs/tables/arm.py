@@ -17,10 +17,7 @@ from acstate_wrapper.metrics import (
     cooccurrence,
     reconstruction_error,
 )
-from acstate_wrapper.nn.bottleneck import BottleneckConfig
-from acstate_wrapper.nn.encoders import EncoderConfig
 from acstate_wrapper.training.objectives import get_objective
-from acstate_wrapper.training.trainer import TrainConfig
 
 # ---------------------------------------------------------------- robot arm (Table 5)
 ARM_ENV_ID = "ExoEnvs/DistractorArmSmall-v0"
@@ -44,18 +41,9 @@ class ArmScale(Scale):
     figure_steps: int = 12
 
 
-ARM_FULL = ArmScale(samples=14_000, eval_samples=3_000, steps=2000)
+ARM_FULL = ArmScale(samples=14_000, eval_samples=3_000)
+"""The paper's 14,000 samples, trained with the default configuration."""
 ARM_QUICK = ArmScale(samples=300, eval_samples=200, steps=20, batch_size=32, figure_steps=4)
-ARM_TRAIN = TrainConfig(
-    max_k=5,
-    quantize_after=0.6,
-    encoder=EncoderConfig(cnn_input=32),
-    bottleneck=BottleneckConfig(n_codes=32),
-)
-"""Shared by every method: the arm's diameter is 4; 32x32 CNN input keeps it CPU-fast.
-A long warm-up (1,200 of 2,000 steps) before the codebook: after 480 the features of
-the middle row are not yet apart, k-means gives them shared codes, and the frozen
-encoder keeps them merged (seed 1: 82.5% accuracy, 26.4% DDE; with 1,200: 99.9%, 0.49%)."""
 
 
 def arm_table(quick: bool, out: Path, progress: bool = True, seed: int = ARM_SEED) -> TableResult:
@@ -79,7 +67,7 @@ def arm_table(quick: bool, out: Path, progress: bool = True, seed: int = ARM_SEE
         spec = get_objective(name)
         start = time.perf_counter()
         result, metrics, train_codes, test_codes = train_and_score(
-            name, ARM_TRAIN, scale, env, train_traj, held_out, progress, seed
+            name, scale, env, train_traj, held_out, progress, seed
         )
         means = code_mean_observations(train_codes, train_traj.observations, result.model.n_codes)
         recon = means[result.model.encode(fronts)].round().astype(np.uint8)
@@ -123,9 +111,10 @@ def arm_table(quick: bool, out: Path, progress: bool = True, seed: int = ARM_SEE
         paper=ARM_PAPER,
         notes=[
             f"`{ARM_ENV_ID}` (64x64 front camera, every distractor on), {scale.samples} "
-            f"random-policy samples, seed {seed}, at most {scale.steps} gradient steps per "
-            f"method; metrics on a fresh held-out trajectory of {scale.eval_samples} steps.",
-            "Every method shares the CNN encoder, Gaussian bottleneck and 32-code VQ; only "
+            f"random-policy samples, seed {seed}, the default training configuration "
+            f"{scale.budget()}; metrics on a fresh held-out trajectory of "
+            f"{scale.eval_samples} steps.",
+            "Every method shares the CNN encoder, Gaussian bottleneck and VQ codebook; only "
             "the objective differs. Reconstruction error: RMSE (pixel units, 0-255) of the "
             "best decoder from the frozen code (each code's mean training image); higher "
             "means more exogenous detail discarded. The paper's column uses its own units: "

@@ -133,21 +133,27 @@ class Table:
 
 def train_and_score(
     objective: str,
-    base: TrainConfig,
     scale: Scale,
     env: gym.Env,
     train_traj: Trajectory,
     held_out: Trajectory,
     progress: bool,
     seed: int = 0,
+    base: TrainConfig | None = None,
 ) -> tuple[TrainResult, DiscoveryMetrics, np.ndarray, np.ndarray]:
-    """Train ``objective`` with ``base`` at ``scale``'s budget (and training ``seed``);
-    score it on ``held_out``.
+    """Train ``objective`` with the default configuration (or ``base``, for the tables
+    whose subject is a training setting, such as the horizon) at ``scale``'s budget and
+    training ``seed``; score it on ``held_out``.
 
     Returns the training result, the held-out metrics and the codes of both runs.
     """
+    base = base or TrainConfig()
     config = replace(
-        base, objective=objective, steps=scale.steps, batch_size=scale.batch_size, seed=seed
+        base,
+        objective=objective,
+        steps=scale.steps or base.steps,
+        batch_size=scale.batch_size or base.batch_size,
+        seed=seed,
     )
     result = train(train_traj, config, env.observation_space, progress=progress)
     metrics, _, train_codes, test_codes = score(result.model, train_traj, held_out, env)
@@ -157,9 +163,16 @@ def train_and_score(
 @dataclass(frozen=True)
 class Scale:
     """Samples and training budget of a table: training and held-out steps, gradient
-    steps at most and pairs per step."""
+    steps at most and pairs per step (None: the training defaults; quick scales cut
+    them)."""
 
     samples: int
     eval_samples: int
-    steps: int
-    batch_size: int = 128
+    steps: int | None = None
+    batch_size: int | None = None
+
+    def budget(self) -> str:
+        """The training budget in words, for a table's notes."""
+        steps = self.steps or TrainConfig.steps
+        batch = self.batch_size or TrainConfig.batch_size
+        return f"(at most {steps} gradient steps of {batch} pairs per method)"
