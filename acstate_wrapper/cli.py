@@ -237,6 +237,7 @@ def discover(args: argparse.Namespace) -> None:
         progress=not args.quiet,
         objective=args.objective,
         dataset=args.dataset,
+        agreement_seeds=args.agreement_seeds,
     )
     print(
         f"{report.objective} on {name} {json.dumps(report.env_kwargs)}, {report.samples} samples\n"
@@ -416,6 +417,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--n-codes", type=int_in(1, 65_536), default=None, help="codebook size (default 128)"
     )
     d.add_argument("--encoder", choices=ENCODER_KINDS, default=None, help="encoder (default auto)")
+    d.add_argument(
+        "--agreement-seeds",
+        type=int_in(1, 10),
+        default=1,
+        help="train this many seeds on the same data and report how much their held-out "
+        "codes agree (adjusted Rand index); each costs a training (default 1: off)",
+    )
     d.add_argument(
         "--objective",
         choices=OBJECTIVE_NAMES,

@@ -34,6 +34,7 @@ LAYERS: list[tuple[str, int, str]] = [
     ("acstate_wrapper.run_folder", 10, "acstate_wrapper.foundation"),
     ("acstate_wrapper.exact_losses", 10, "acstate_wrapper.foundation"),
     ("acstate_wrapper.markov_check", 10, "acstate_wrapper.foundation"),
+    ("acstate_wrapper.code_consistency", 10, "acstate_wrapper.foundation"),
     ("acstate_wrapper.metrics", 10, "acstate_wrapper.foundation"),
     ("acstate_wrapper.ground_truth", 10, "acstate_wrapper.foundation"),
     ("acstate_wrapper.nn", 11, "acstate_wrapper.nn"),

@@ -48,6 +48,8 @@ def test_small_maze_recovered_on_held_out_data(maze_data, trained):
     assert metrics.parsimony >= 0.9, metrics
     assert trained.model.encoder.selected_token() == 0  # the controlled maze's tile
     assert not trained.memorised
+    assert trained.diagnosis.problems == [], trained.diagnosis  # no cry of wolf
+    assert trained.diagnosis.block_agreement > 0.95
 
 
 def test_save_load_round_trip_gives_identical_codes(tmp_path, maze_data, trained):
@@ -301,20 +303,45 @@ def test_diagnosis_problems_from_hand_values():
     unsettled = TrainDiagnosis(0.4, float(np.log(4)), 0.6, memorised=True)
     assert [p.split(" ")[1] for p in unsettled.problems] == ["tile", "held-out"]
     assert TrainDiagnosis(None, 1.0, None, memorised=False).problems == []
+    scored = TrainDiagnosis(0.4, float(np.log(4)), None, False, 1.0, 0.30, 0.28, 0.9)
+    assert scored.problems == [] and scored.counted_gap == pytest.approx(-0.02)
+    doubtful = dataclasses.replace(scored, block_agreement=0.8, head_loss=1.2, seed_agreement=0.1)
+    assert list(doubtful.problems_by_kind) == ["blocks", "counted", "seeds"]
+    assert doubtful.as_dict()["counted_gap"] == pytest.approx(0.9)
+
+
+def test_self_diagnosis_flags_a_deliberately_unsettled_run():
+    """Twenty gradient steps on 300 samples: the inverse head has not caught up with the
+    codes (it predicts far worse than the codes' own counted latent MDP)."""
+    env = gym.make("ExoEnvs/NineMaze-v0", obs_type="grid", num_exo=1)
+    trajectory = collect_random(env, 300, seed=0, progress=False)
+    config = TrainConfig(steps=20, batch_size=32, max_k=4, eval_every=5, num_threads=1)
+    with pytest.warns(DiscoveryWarning, match="counted latent MDP"):
+        result = train(trajectory, config, env.observation_space, progress=False)
+    assert "counted" in result.diagnosis.problems_by_kind
+    assert result.diagnosis.head_loss > result.diagnosis.counted_loss + 0.3
 
 
 def test_discovery_records_the_training_settings_and_versions(tmp_path):
     config = TrainConfig(steps=60, batch_size=32, max_k=4, eval_every=20, num_threads=1)
-    discover(
-        "ExoEnvs/NineMaze-v0",
-        samples=300,
-        env_kwargs={"obs_type": "grid", "num_exo": 1},
-        config=config,
-        out=tmp_path,
-        eval_samples=100,
-        progress=False,
-    )
+    with pytest.warns(DiscoveryWarning):  # 60 steps on 300 samples do not settle
+        discover(
+            "ExoEnvs/NineMaze-v0",
+            samples=300,
+            env_kwargs={"obs_type": "grid", "num_exo": 1},
+            config=config,
+            out=tmp_path,
+            eval_samples=100,
+            progress=False,
+            agreement_seeds=2,
+        )
     metrics = json.loads((tmp_path / "metrics.json").read_text())
+    diagnosis = metrics["diagnosis"]
+    for name in ("block_agreement", "counted_loss", "head_loss", "seed_agreement"):
+        assert -1.0 <= diagnosis[name] <= 2.0, (name, diagnosis)
+    assert "seeds" in metrics["timings"]
+    report = (tmp_path / "report.md").read_text()
+    assert "counted latent MDP" in report and "adjusted Rand index" in report
     saved = json.loads((tmp_path / "encoder" / "config.json").read_text())["extra"]
     for run in (metrics["run"], saved["run"]):
         assert run["train_config"]["steps"] == 60 and run["train_config"]["max_k"] == 4

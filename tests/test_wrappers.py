@@ -199,6 +199,8 @@ def test_pretrain_on_wrap_is_deterministic(tmp_path):
     meta = json.loads((tmp_path / "a" / "config.json").read_text())
     assert meta["extra"]["pretrain"]["n_steps"] == 300
     assert meta["extra"]["pretrain"]["train_config"]["steps"] == TINY.steps
+    diagnosis = meta["extra"]["pretrain"]["diagnosis"]  # the self-diagnosis, as discover's
+    assert diagnosis["block_agreement"] is not None and isinstance(diagnosis["problems"], list)
 
 
 def test_pretraining_does_not_touch_the_wrapped_env(tmp_path):

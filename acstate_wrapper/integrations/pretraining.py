@@ -55,7 +55,10 @@ def pretrain_encoder(
 
     Returns:
         The checkpoint folder (see :func:`acstate_wrapper.checkpoint.save_model`); its
-        ``config.json`` records the pretraining settings under ``extra["pretrain"]``.
+        ``config.json`` records the pretraining settings under ``extra["pretrain"]``, with
+        the self-diagnosis (:class:`~acstate_wrapper.training.evaluation.TrainDiagnosis`
+        as a dict) under ``"diagnosis"``; each problem it finds is also warned as a
+        :class:`~acstate_wrapper.training.evaluation.DiscoveryWarning` while training.
 
     Raises:
         TypeError: the action space is not ``Discrete`` or the observations are not ``Box``.
@@ -94,6 +97,7 @@ def pretrain_encoder(
                     "train_config": dataclasses.asdict(config),
                     "best_step": result.best_step,
                     "memorised": result.memorised,
+                    "diagnosis": None if result.diagnosis is None else result.diagnosis.as_dict(),
                 }
             },
         )

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+import warnings
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,7 @@ import gymnasium as gym
 import numpy as np
 
 from acstate_wrapper.checkpoint import save_model
+from acstate_wrapper.code_consistency import adjusted_rand_index
 from acstate_wrapper.data import Trajectory, collect_random
 from acstate_wrapper.ground_truth import GroundTruth, ground_truth_of
 from acstate_wrapper.jobs.plots import plot_code_map, plot_cooccurrence
@@ -33,8 +35,10 @@ from acstate_wrapper.metrics import (
 from acstate_wrapper.nn.model import ACStateModel
 from acstate_wrapper.planning.latent_mdp import LatentMDP
 from acstate_wrapper.run_folder import RUN_OUTPUTS, writes_folder
+from acstate_wrapper.training.evaluation import DiscoveryWarning, TrainDiagnosis
 from acstate_wrapper.training.objectives import get_objective
-from acstate_wrapper.training.trainer import TrainConfig, train
+from acstate_wrapper.training.trainer import MemorisationWarning, TrainConfig, TrainResult, train
+from exo_envs.validation import check_int
 
 HELD_OUT_SEED_OFFSET = 10_000
 
@@ -130,6 +134,32 @@ def markov_summary(
     return {**dataclasses.asdict(found), "message": found.message()}
 
 
+def seed_agreement(
+    result: TrainResult,
+    trajectory: Trajectory,
+    held_out: Trajectory,
+    held_out_codes: np.ndarray,
+    config: TrainConfig,
+    observation_space: gym.spaces.Space | None,
+    agreement_seeds: int,
+) -> TrainDiagnosis:
+    """``result``'s diagnosis with the least adjusted Rand index between its held-out codes
+    and those of ``agreement_seeds - 1`` models trained on the same data with the next
+    seeds (their own warnings are left out); warns if the seeds disagree."""
+    scores = []
+    for offset in range(1, agreement_seeds):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DiscoveryWarning)
+            warnings.simplefilter("ignore", MemorisationWarning)
+            config_twin = replace(config, seed=config.seed + offset)
+            twin = train(trajectory, config_twin, observation_space, progress=False)
+        scores.append(adjusted_rand_index(held_out_codes, twin.model.encode(held_out.observations)))
+    diagnosis = replace(result.diagnosis, seed_agreement=min(scores))
+    if "seeds" in diagnosis.problems_by_kind:
+        warnings.warn(DiscoveryWarning(diagnosis.problems_by_kind["seeds"]), stacklevel=3)
+    return diagnosis
+
+
 def dataset_runs(
     dataset: str | Path,
     env_id: str | None,
@@ -162,6 +192,7 @@ def discover(
     progress: bool = True,
     objective: str | None = None,
     dataset: str | Path | None = None,
+    agreement_seeds: int = 1,
 ) -> tuple[ACStateModel, DiscoveryReport]:
     """Collect, train and evaluate on a fresh held-out trajectory; write results to ``out``.
 
@@ -172,7 +203,12 @@ def discover(
 
     ``objective`` (a name from :data:`~acstate_wrapper.training.objectives.OBJECTIVES`) overrides
     ``config.objective``; the baselines train the same encoder and bottleneck.
+
+    ``agreement_seeds=2`` (or more) trains one more model per extra seed on the same data
+    and reports, in the diagnosis, the least adjusted Rand index between their held-out
+    codes and the first model's (``seed_agreement``); it costs those trainings.
     """
+    agreement_seeds = check_int(agreement_seeds, "agreement_seeds", 1)
     env_kwargs = dict(env_kwargs or {})
     config = config or TrainConfig(seed=seed)
     config = replace(config, objective=objective or config.objective)
@@ -194,6 +230,13 @@ def discover(
     start = time.perf_counter()
     metrics, train_metrics, train_codes, test_codes = score(result.model, trajectory, held_out, env)
     timings["evaluate"] = time.perf_counter() - start
+    diagnosis = result.diagnosis
+    if agreement_seeds > 1:
+        start = time.perf_counter()
+        diagnosis = seed_agreement(
+            result, trajectory, held_out, test_codes, config, space, agreement_seeds
+        )
+        timings["seeds"] = time.perf_counter() - start
     report = DiscoveryReport(
         env_id=env_id,
         env_kwargs=env_kwargs,
@@ -208,7 +251,7 @@ def discover(
         history=result.history,
         run=run_record(config),
         diagnosis={
-            **({} if result.diagnosis is None else result.diagnosis.as_dict()),
+            **({} if diagnosis is None else diagnosis.as_dict()),
             "markov": markov_summary(result.model, trajectory, held_out, train_codes, test_codes),
         },
     )

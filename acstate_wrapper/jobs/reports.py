@@ -88,7 +88,7 @@ class DiscoveryReport:
             ("state parsimony", f"{m.parsimony:.3f}"),
             ("dynamics difference error", f"{m.dynamics_error:.2f}%"),
             ("states explored / codes used", f"{m.states_explored} / {m.codes_used}"),
-            ("wall-clock (collect + train + evaluate)", f"{sum(self.timings.values()):.1f} s"),
+            (f"wall-clock ({' + '.join(self.timings)})", f"{sum(self.timings.values()):.1f} s"),
         ]
         lines = ["| metric | value |", "| --- | --- |"]
         lines += [f"| {name} | {value} |" for name, value in rows]
@@ -120,15 +120,53 @@ def discovery_markdown(
         "",
     ]
     problems = report.diagnosis.get("problems", [])
+    figures_line = diagnosis_figures(report.diagnosis)
     lines += [
         "**Self-diagnosis** (no ground truth used): "
         + ("; ".join(problems) or "no problem found")
         + ".",
         "",
+        *([figures_line, ""] if figures_line else []),
     ]
     if "markov" in report.diagnosis:
         lines += [f"**Markov check:** {report.diagnosis['markov']['message']}", ""]
     return markdown_document(lines, figures)
+
+
+def diagnosis_figures(diagnosis: dict[str, Any]) -> str:
+    """The self-diagnosis's scores (:meth:`TrainDiagnosis.as_dict
+    <acstate_wrapper.training.evaluation.TrainDiagnosis.as_dict>`) in one sentence, each
+    with what it compares; a score that was not measured is left out.
+
+    Example:
+        >>> diagnosis_figures({"block_agreement": 0.98, "seed_agreement": None})
+        'Agreement of the codes between the training and held-out blocks 0.980.'
+    """
+    figures = []
+    if diagnosis.get("short_horizon_loss") is not None:
+        figures.append(
+            f"held-out inverse loss at short horizons {diagnosis['short_horizon_loss']:.3f} "
+            f"nats (chance {diagnosis['chance_loss']:.3f})"
+        )
+    if diagnosis.get("block_agreement") is not None:
+        figures.append(
+            "agreement of the codes between the training and held-out blocks "
+            f"{diagnosis['block_agreement']:.3f}"
+        )
+    if diagnosis.get("counted_loss") is not None:
+        head = diagnosis.get("head_loss")
+        figures.append(
+            "one-step held-out inverse loss of the codes' counted latent MDP "
+            f"{diagnosis['counted_loss']:.3f} nats"
+            + ("" if head is None else f", of the inverse head {head:.3f}")
+        )
+    if diagnosis.get("seed_agreement") is not None:
+        figures.append(
+            f"adjusted Rand index with another seed's held-out codes "
+            f"{diagnosis['seed_agreement']:.3f}"
+        )
+    sentence = "; ".join(figures)
+    return sentence[:1].upper() + sentence[1:] + "." if figures else ""
 
 
 @dataclass

@@ -10,19 +10,31 @@
   training loss (codes acting as time stamps rather than agent states);
 * :class:`TrainDiagnosis`: after training, what says (without ground truth) that the
   codes are not to be trusted; a :class:`DiscoveryWarning` names each problem.
+  :func:`diagnose` measures it, with the scores of :mod:`acstate_wrapper.code_consistency`.
 """
 
 from __future__ import annotations
 
 import copy
+import math
 import warnings
-from dataclasses import asdict, dataclass
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
+from acstate_wrapper.code_consistency import (
+    MAX_COUNTED_GAP,
+    MIN_BLOCK_AGREEMENT,
+    MIN_SEED_AGREEMENT,
+    Transitions,
+    block_agreement,
+    counted_inverse_loss,
+)
+from acstate_wrapper.data import eligible_steps
 from acstate_wrapper.nn.model import ACStateModel
 from acstate_wrapper.training.objectives import ObjectiveSpec, encode_pair, per_token_nll
 from acstate_wrapper.training.pairs import PairSource
@@ -55,12 +67,26 @@ class TrainDiagnosis:
         chance_loss: ``log(n_actions)``, the loss of codes that say nothing about actions.
         gate_weight: the selected tile's weight (None without a tile-token encoder).
         memorised: the memorisation check fired during training.
+        block_agreement: whether the codes mean the same in the training and the held-out
+            block, from 0 to 1 (:func:`~acstate_wrapper.code_consistency.block_agreement`
+            of their one-step transitions; None before the codebook starts).
+        counted_loss: the held-out one-step inverse loss that the codes' counted latent
+            MDP predicts (:func:`~acstate_wrapper.code_consistency.counted_inverse_loss`).
+        head_loss: the inverse head's loss on the same held-out pairs (None for objectives
+            that do not train it).
+        seed_agreement: the adjusted Rand index between the held-out codes of this model
+            and of one trained with another seed (None unless asked for: it costs a
+            second training; see ``discover(agreement_seeds=2)``).
     """
 
     short_horizon_loss: float | None
     chance_loss: float
     gate_weight: float | None
     memorised: bool
+    block_agreement: float | None = None
+    counted_loss: float | None = None
+    head_loss: float | None = None
+    seed_agreement: float | None = None
 
     @property
     def problems(self) -> list[str]:
@@ -69,31 +95,81 @@ class TrainDiagnosis:
 
     @property
     def problems_by_kind(self) -> dict[str, str]:
-        """:attr:`problems` keyed by kind: ``"chance"``, ``"gate"``, ``"memorised"``."""
-        found = {}
-        loss, chance = self.short_horizon_loss, self.chance_loss
-        if loss is not None and chance - loss < MIN_ACTION_INFORMATION * chance:
-            found["chance"] = (
-                f"the codes predict the agent's actions hardly better than chance on held-out "
-                f"data (inverse loss {loss:.3f} nats at short horizons, chance "
-                f"{chance:.3f}): the encoder may follow exogenous noise (a distractor's "
-                "tile, say) rather than the agent; collect more samples"
-            )
-        if self.gate_weight is not None and self.gate_weight < GATE_SETTLED:
-            found["gate"] = (
-                f"the tile selection gate has not settled (largest weight "
-                f"{self.gate_weight:.2f} < {GATE_SETTLED}): the code may mix tiles; train "
-                "longer or collect more samples"
-            )
-        if self.memorised:
-            found["memorised"] = (
-                "the held-out loss pulled away from the training loss (memorisation): "
-                "codes may be time stamps; collect more samples"
-            )
-        return found
+        """:attr:`problems` keyed by kind: ``"chance"``, ``"gate"``, ``"memorised"``,
+        ``"blocks"``, ``"counted"``, ``"seeds"``."""
+        loss, chance, gap = self.short_horizon_loss, self.chance_loss, self.counted_gap
+        agreement, seeds, gate = self.block_agreement, self.seed_agreement, self.gate_weight
+        checks: list[tuple[str, bool, Callable[[], str]]] = [
+            (
+                "chance",
+                loss is not None and chance - loss < MIN_ACTION_INFORMATION * chance,
+                lambda: (
+                    f"the codes predict the agent's actions hardly better than chance on "
+                    f"held-out data (inverse loss {loss:.3f} nats at short horizons, chance "
+                    f"{chance:.3f}): the encoder may follow exogenous noise (a distractor's "
+                    "tile, say) rather than the agent; collect more samples"
+                ),
+            ),
+            (
+                "gate",
+                gate is not None and gate < GATE_SETTLED,
+                lambda: (
+                    f"the tile selection gate has not settled (largest weight {gate:.2f} "
+                    f"< {GATE_SETTLED}): the code may mix tiles; train longer or collect more "
+                    "samples"
+                ),
+            ),
+            (
+                "memorised",
+                self.memorised,
+                lambda: (
+                    "the held-out loss pulled away from the training loss (memorisation): "
+                    "codes may be time stamps; collect more samples"
+                ),
+            ),
+            (
+                "blocks",
+                agreement is not None and agreement < MIN_BLOCK_AGREEMENT,
+                lambda: (
+                    "the codes do not mean the same in the training and held-out blocks "
+                    f"(agreement {agreement:.2f} < {MIN_BLOCK_AGREEMENT}: the training "
+                    "block's counted latent MDP predicts the held-out transitions worse than "
+                    "transitions drawn at random from both blocks): codes may follow time or "
+                    "exogenous noise; collect more samples"
+                ),
+            ),
+            (
+                "counted",
+                gap is not None and abs(gap) > MAX_COUNTED_GAP * chance,
+                lambda: (
+                    "the inverse head does not agree with the codes' own counted latent "
+                    f"MDP (held-out one-step loss {self.head_loss:.3f} nats, the counted MDP "
+                    f"predicts {self.counted_loss:.3f}): training has not settled (train "
+                    "longer), the head has memorised the training block, or the codes are too "
+                    "many for the samples to count"
+                ),
+            ),
+            (
+                "seeds",
+                seeds is not None and seeds < MIN_SEED_AGREEMENT,
+                lambda: (
+                    f"another seed finds other codes on the same data (adjusted Rand "
+                    f"index {seeds:.2f} < {MIN_SEED_AGREEMENT}): the result depends on the "
+                    "seed; collect more samples or train longer"
+                ),
+            ),
+        ]
+        return {kind: message() for kind, failed, message in checks if failed}
+
+    @property
+    def counted_gap(self) -> float | None:
+        """:attr:`head_loss` minus :attr:`counted_loss` (nats), when both were measured."""
+        if self.head_loss is None or self.counted_loss is None:
+            return None
+        return self.head_loss - self.counted_loss
 
     def as_dict(self) -> dict[str, Any]:
-        return {**asdict(self), "problems": self.problems}
+        return {**asdict(self), "counted_gap": self.counted_gap, "problems": self.problems}
 
 
 class HeldOutProbe:
@@ -102,6 +178,7 @@ class HeldOutProbe:
     def __init__(
         self, pairs: PairSource, max_k: int, n_pairs: int, seed: int, warmup_k: int = 4
     ) -> None:
+        self.pairs = pairs
         rng = np.random.default_rng(seed)
         self.batch = pairs.sample(n_pairs, max_k, rng)
         self.short = pairs.sample(n_pairs, min(warmup_k, max_k), rng)
@@ -190,3 +267,53 @@ class MemorisationMonitor:
             ),
             stacklevel=4,
         )
+
+
+@torch.no_grad()
+def one_step_codes(
+    model: ACStateModel, pairs: PairSource, chunk: int = 1024
+) -> tuple[Transitions, float]:
+    """The codes of every random-action step of a part, its action and the next step's
+    code, with the inverse head's mean loss on them at ``k = 1`` (evaluation mode)."""
+    steps = eligible_steps(pairs.part)
+    model.eval()
+    now, later, loss = [], [], 0.0
+    for start in range(0, len(steps), chunk):
+        t = steps[start : start + chunk]
+        batch = pairs.batch(t, np.ones(len(t), dtype=np.int64))
+        first, second = encode_pair(model, batch)
+        logits = model.inverse_logits(first.quantized.vectors, second.quantized.vectors, batch.k)
+        loss += float(F.cross_entropy(logits, batch.actions, reduction="sum"))
+        now.append(first.quantized.codes.cpu().numpy())
+        later.append(second.quantized.codes.cpu().numpy())
+    model.train()
+    codes = Transitions(np.concatenate(now), pairs.part.actions[steps], np.concatenate(later))
+    return codes, loss / len(steps)
+
+
+def diagnose(
+    model: ACStateModel,
+    train_pairs: PairSource,
+    val_probe: HeldOutProbe,
+    memorised: bool,
+    trains_inverse: bool,
+) -> TrainDiagnosis:
+    """Every check of :class:`TrainDiagnosis` but the seeds' on a trained model: the
+    held-out inverse loss, the gate, and the one-step codes of both time blocks."""
+    n_actions = model.config.n_actions
+    diagnosis = TrainDiagnosis(
+        short_horizon_loss=val_probe.short_inverse_loss(model) if trains_inverse else None,
+        chance_loss=math.log(n_actions),
+        gate_weight=float(model.encoder.token_weights().max()) if model.tokenised else None,
+        memorised=memorised,
+    )
+    if model.per_token:  # no codebook yet: no codes to count
+        return diagnosis
+    fitted, _ = one_step_codes(model, train_pairs)
+    held_out, head_loss = one_step_codes(model, val_probe.pairs)
+    return replace(
+        diagnosis,
+        block_agreement=block_agreement(fitted, held_out, n_actions),
+        counted_loss=counted_inverse_loss(fitted, held_out, n_actions),
+        head_loss=head_loss if trains_inverse else None,
+    )

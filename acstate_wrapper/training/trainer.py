@@ -13,7 +13,6 @@ grows past ``memorisation_gap`` nats, a :class:`MemorisationWarning` names the s
 
 from __future__ import annotations
 
-import math
 import os
 import warnings
 from dataclasses import dataclass, field, replace
@@ -35,6 +34,7 @@ from acstate_wrapper.training.evaluation import (
     MemorisationMonitor,
     MemorisationWarning,
     TrainDiagnosis,
+    diagnose,
 )
 from acstate_wrapper.training.objectives import PairBatch, get_objective
 from acstate_wrapper.training.pairs import PairSource
@@ -358,13 +358,12 @@ class Trainer:
 
     def _diagnose(self) -> TrainDiagnosis:
         """Check the trained codes without ground truth; warn about each problem."""
-        model = self.model
-        trains_inverse = self.objective.main_loss == "inverse"
-        diagnosis = TrainDiagnosis(
-            short_horizon_loss=self.val_probe.short_inverse_loss(model) if trains_inverse else None,
-            chance_loss=math.log(model.config.n_actions),
-            gate_weight=float(model.encoder.token_weights().max()) if model.tokenised else None,
-            memorised=self.memorisation.memorised,
+        diagnosis = diagnose(
+            self.model,
+            self.train_pairs,
+            self.val_probe,
+            self.memorisation.memorised,
+            trains_inverse=self.objective.main_loss == "inverse",
         )
         for kind, problem in diagnosis.problems_by_kind.items():
             if kind != "memorised":  # the memorisation monitor has warned already
