@@ -37,6 +37,7 @@ from acstate_wrapper.training.evaluation import (
     MemorisationWarning,
     TrainDiagnosis,
     WarmUpPlateau,
+    diagnose,
 )
 from acstate_wrapper.training.objectives import PairBatch, get_objective
 from acstate_wrapper.training.pairs import PairSource
@@ -451,14 +452,12 @@ class Trainer:
 
     def _diagnose(self) -> TrainDiagnosis:
         """Check the trained codes without ground truth; warn about each problem."""
-        model = self.model
-        diagnosis = TrainDiagnosis(
-            short_horizon_loss=(
-                self.val_probe.short_inverse_loss(model) if self._trains_inverse else None
-            ),
-            chance_loss=math.log(model.config.n_actions),
-            gate_weight=float(model.encoder.token_weights().max()) if model.tokenised else None,
-            memorised=self.memorisation.memorised,
+        diagnosis = diagnose(
+            self.model,
+            self.train_pairs,
+            self.val_probe,
+            self.memorisation.memorised,
+            trains_inverse=self._trains_inverse,
         )
         for kind, problem in diagnosis.problems_by_kind.items():
             if kind != "memorised":  # the memorisation monitor has warned already
