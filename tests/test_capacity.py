@@ -10,7 +10,7 @@ from acstate_wrapper.checkpoint import load_model, save_model
 from acstate_wrapper.data import Trajectory
 from acstate_wrapper.metrics import state_parsimony
 from acstate_wrapper.nn.bottleneck import BottleneckConfig, VectorQuantizer
-from acstate_wrapper.training.evaluation import WarmUpPlateau
+from acstate_wrapper.training.evaluation import Plateau
 from acstate_wrapper.training.trainer import TrainConfig, train
 
 
@@ -29,9 +29,9 @@ def noisy_line(n_states: int, steps: int, seed: int = 0) -> Trajectory:
     return Trajectory(observations, actions, 2, np.ones(steps, bool), horizon, states)
 
 
-def line_config(n_codes: int, merge_codes: bool = True) -> TrainConfig:
+def line_config(n_codes: int, merge_codes: bool = True, steps: int = 500) -> TrainConfig:
     return TrainConfig(
-        steps=500,
+        steps=steps,
         max_k=4,
         batch_size=128,
         merge_codes=merge_codes,
@@ -47,8 +47,8 @@ def six_states() -> Trajectory:
 def test_codes_of_one_state_merge(six_states: Trajectory) -> None:
     """64 codes for 6 states: k-means splits each state by the noise; the merge test
     brings them back to one code per state, and without it the splits stay."""
-    merged = train(six_states, line_config(64), progress=False)
-    split = train(six_states, line_config(64, merge_codes=False), progress=False)
+    merged = train(six_states, line_config(64, steps=1500), progress=False)
+    split = train(six_states, line_config(64, merge_codes=False, steps=1500), progress=False)
     merged_codes = merged.model.encode(six_states.observations)
     split_codes = split.model.encode(six_states.observations)
     assert merged.merge is not None and merged.merge.codes_after < merged.merge.codes_before
@@ -70,7 +70,7 @@ def test_codebook_grows_past_its_initial_size() -> None:
 
 
 def test_merged_codes_survive_a_checkpoint(tmp_path, six_states: Trajectory) -> None:
-    result = train(six_states, line_config(64), progress=False)
+    result = train(six_states, line_config(64, steps=1500), progress=False)
     save_model(result.model, tmp_path / "encoder")
     loaded = load_model(tmp_path / "encoder")
     assert loaded.n_codes == result.codebook_size
@@ -105,7 +105,7 @@ def test_state_without_alias_loads_unmerged() -> None:
 
 
 def test_warm_up_plateau() -> None:
-    plateau = WarmUpPlateau(patience=2, tolerance=0.01)
+    plateau = Plateau(patience=2, tolerance=0.01)
     for loss in (1.0, 0.5, 0.495, 0.494):
         plateau.update(loss)
     assert plateau.plateaued

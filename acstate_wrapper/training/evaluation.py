@@ -269,9 +269,10 @@ class MemorisationMonitor:
         )
 
 
-class WarmUpPlateau:
-    """Whether the warm-up's held-out loss has stopped falling: ``patience`` validations
-    in a row without a fall of at least ``tolerance`` below the best so far."""
+class Plateau:
+    """Whether a held-out loss has stopped falling: ``patience`` validations in a row
+    without a fall of at least ``tolerance`` below the best so far (the warm-up's end;
+    whether the head has learned what it can before the merge test)."""
 
     def __init__(self, patience: int, tolerance: float) -> None:
         self.patience, self.tolerance = patience, tolerance

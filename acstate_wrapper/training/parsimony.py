@@ -33,10 +33,10 @@ two codes count as one, as a fraction of the action information those pairs carr
 (chance ``log(n_actions)`` minus their loss at short horizons). Relative, because a head
 that has learned little tells even different states apart by little (short training
 runs, rarely seen states), and an absolute tolerance would merge them. Measured on
-seed 0 (both directions of each merge, horizons up to 4): NineMaze grid's 36 states
-stay apart up to 0.12 and first merge at 0.2; the arm's 128 codes merge to 12 for its
-9 states at 0.12 and to 10 at 0.3. The safe side is kept: a merge of two states costs
-accuracy, a leftover split only parsimony."""
+seed 0 (the better direction of each merge, horizons up to 4): NineMaze grid's 36
+states stay apart up to 0.15 and first merge at 0.2; the arm's 128 codes merge to 10
+for its 9 states from 0.12 (13 at 0.08). The test needs a head that has learned what
+it can: the trainer runs it only once the held-out loss has stopped improving."""
 MIN_EVIDENCE = 32
 """Short-horizon pairs a code must touch for a merge test on a part. With little
 evidence a code can seem to merge with anything: NineMaze, a one-step code of one state
@@ -172,30 +172,25 @@ def _rises(
 def _merge_round(
     scorer: _InverseScorer, triples: _Triples, tolerance: float, movable: set[int] | None
 ) -> list[tuple[int, int]]:
-    """The merges of one round: each code at most once, smallest rise first. A merge must
-    pass both ways (reporting ``a`` as ``b`` and ``b`` as ``a``: a head that has learned
-    little of one code can make one way look free); with ``movable``, only those codes
-    merge, into codes that stay, and one way is tested."""
+    """The merges of one round: each code at most once, smallest rise first (either way:
+    reporting ``a`` as ``b`` or ``b`` as ``a``); with ``movable``, only those codes merge,
+    into codes that stay."""
     evidence = _evidence(triples)
     present = np.array(sorted(code for code, n in evidence.items() if n >= MIN_EVIDENCE))
     if len(present) < 2:
         return []
     base = scorer.nll(triples.now, triples.later, triples.k, triples.counts)
     neighbours = scorer.neighbours(present, min(CANDIDATES, len(present) - 1))
-    relative: dict[tuple[int, int], float] = {}
+    proposals = []
     for code in present.tolist():
         if movable is not None and code not in movable:
             continue
         into = neighbours[code]
         rise_short, rise_all, information = _rises(scorer, triples, base, code, into)
         rise = np.maximum(rise_short, rise_all) / max(information, 1e-9)
-        relative.update({(code, int(b)): float(r) for b, r in zip(into, rise, strict=True)})
-    proposals = []
-    for (code, into), rise in relative.items():
-        # both ways where both codes are tested; one way where only ``code`` may move
-        back = relative.get((into, code), rise if movable is not None else math.inf)
-        if max(rise, back) <= tolerance:
-            proposals.append((max(rise, back), code, into))
+        best = int(rise.argmin())
+        if rise[best] <= tolerance:
+            proposals.append((float(rise[best]), code, int(into[best])))
     merges, involved = [], set()
     for _, code, into in sorted(proposals):
         if code not in involved and into not in involved:

@@ -35,8 +35,8 @@ from acstate_wrapper.training.evaluation import (
     HeldOutProbe,
     MemorisationMonitor,
     MemorisationWarning,
+    Plateau,
     TrainDiagnosis,
-    WarmUpPlateau,
     diagnose,
 )
 from acstate_wrapper.training.objectives import PairBatch, get_objective
@@ -229,6 +229,9 @@ class TrainResult:
     """Codes before and after the final merge test, or None where it did not run."""
 
 
+SETTLED_VALIDATIONS = 2
+"""Validations without a fall of ``warmup_tolerance`` in the held-out loss before the
+final merge test runs (see :mod:`acstate_wrapper.training.parsimony`)."""
 CODEBOOK_SAMPLE = 16_384
 """Training steps (evenly spaced) whose features start the codebook."""
 MAX_CODES = 4096
@@ -361,7 +364,8 @@ class Trainer:
             )
         self.n_eval = min(2048, max(256, len(eligible_steps(val_part))))
         self._build_probes()
-        self.warmup = WarmUpPlateau(config.warmup_patience, config.warmup_tolerance)
+        self.warmup = Plateau(config.warmup_patience, config.warmup_tolerance)
+        self.settled = Plateau(SETTLED_VALIDATIONS, config.warmup_tolerance)
         self.stopping = EarlyStopping(model, config.patience)
         self.memorisation = MemorisationMonitor(config.memorisation_gap)
         self.restarts = UntilStep(config.restart_until * config.steps)
@@ -441,6 +445,10 @@ class Trainer:
         config = self.config
         if not (config.merge_codes and self._trains_inverse and self.quantizing):
             return None
+        if not self.settled.plateaued:
+            # the head was still learning when training ended: too little to tell codes
+            # apart by (a 17-cell corridor refit for 150 steps merged 3 cells)
+            return None
         return merge_indistinguishable(
             self.model,
             self.val_part,
@@ -513,6 +521,7 @@ class Trainer:
             model.resize_codebook(2 * model.n_codes)
             model.quantizer.initialise(features)
         self.stopping = EarlyStopping(model, config.patience)
+        self.settled = Plateau(SETTLED_VALIDATIONS, config.warmup_tolerance)
         if config.finetune_lr == 0 and self.train_pairs.prepared:
             self.train_pairs.freeze(model)
             self.val_pairs.freeze(model)
@@ -586,6 +595,7 @@ class Trainer:
         }
         self.history.append(record)
         self.stopping.update(model, step, val_loss)
+        self.settled.update(val_loss)
         self.memorisation.check(step, val_loss, train_loss)
         if self.callbacks:
             logged = dict(record)
