@@ -150,8 +150,8 @@ def _check_bool(value: Any, name: str) -> bool:
 
 
 def _check_shape(value: Any, name: str) -> tuple[int, ...]:
-    if not isinstance(value, list) or not 1 <= len(value) <= 3:
-        raise ValueError(f"{name} must be a list of 1 to 3 positive ints, got {value!r}")
+    if not isinstance(value, list) or not 1 <= len(value) <= 4:
+        raise ValueError(f"{name} must be a list of 1 to 4 positive ints, got {value!r}")
     shape = tuple(check_int(v, f"{name}[{i}]", 1, MAX_WIDTH) for i, v in enumerate(value))
     if math.prod(shape) > MAX_OBS_ELEMENTS:
         raise ValueError(f"{name} {shape} has more than {MAX_OBS_ELEMENTS} elements")

@@ -27,16 +27,16 @@ import torch.nn.functional as F
 from acstate_wrapper.data import Trajectory, eligible_steps
 from acstate_wrapper.nn.model import ACStateModel
 
-MERGE_TOLERANCE = 0.12
+MERGE_TOLERANCE = 0.05
 """The largest rise of the held-out inverse loss, per pair whose code changes, at which
 two codes count as one, as a fraction of the action information those pairs carry
-(chance ``log(n_actions)`` minus their loss at short horizons). Relative, because a head
-that has learned little tells even different states apart by little (short training
-runs, rarely seen states), and an absolute tolerance would merge them. Measured on
-seed 0 (the better direction of each merge, horizons up to 4): NineMaze grid's 36
-states stay apart up to 0.15 and first merge at 0.2; the arm's 128 codes merge to 10
-for its 9 states from 0.12 (13 at 0.08). The test needs a head that has learned what
-it can: the trainer runs it only once the held-out loss has stopped improving."""
+(chance ``log(n_actions)`` minus their loss at short horizons), in both directions.
+Relative, because a head that has learned little tells even different states apart by
+little (short training runs, rarely seen states). Measured on held-out merges of saved
+models (merge test off in training): NineMaze grid seeds 0, 1 and 3 keep their 36
+states apart at 0.05 (seed 1 merges one pair at 0.12); the arm's 128 codes merge to 21
+for 9 states (17 at 0.12), the small house's 27 to 24 for 9 viewpoints, so the merge
+test is safe but leaves most exogenous splits (parsimony below 0.9 there)."""
 MIN_EVIDENCE = 32
 """Short-horizon pairs a code must touch for a merge test on a part. With little
 evidence a code can seem to merge with anything: NineMaze, a one-step code of one state
@@ -172,25 +172,33 @@ def _rises(
 def _merge_round(
     scorer: _InverseScorer, triples: _Triples, tolerance: float, movable: set[int] | None
 ) -> list[tuple[int, int]]:
-    """The merges of one round: each code at most once, smallest rise first (either way:
-    reporting ``a`` as ``b`` or ``b`` as ``a``); with ``movable``, only those codes merge,
-    into codes that stay."""
+    """The merges of one round: each code at most once, smallest rise first. A merge must
+    pass both ways (reporting ``a`` as ``b`` and ``b`` as ``a``): one way alone is fooled
+    by a head whose predictions for one code do not carry over to held-out data, which
+    then seem improved by another state's code (NineMaze grid, seeds 1-3: distinct
+    states at -0.08 to 0.03 one way). With ``movable``, only those codes merge, into
+    codes that stay, tested one way."""
     evidence = _evidence(triples)
     present = np.array(sorted(code for code, n in evidence.items() if n >= MIN_EVIDENCE))
     if len(present) < 2:
         return []
     base = scorer.nll(triples.now, triples.later, triples.k, triples.counts)
     neighbours = scorer.neighbours(present, min(CANDIDATES, len(present) - 1))
-    proposals = []
+    relative: dict[tuple[int, int], float] = {}
     for code in present.tolist():
         if movable is not None and code not in movable:
             continue
         into = neighbours[code]
         rise_short, rise_all, information = _rises(scorer, triples, base, code, into)
         rise = np.maximum(rise_short, rise_all) / max(information, 1e-9)
-        best = int(rise.argmin())
-        if rise[best] <= tolerance:
-            proposals.append((float(rise[best]), code, int(into[best])))
+        relative.update({(code, int(b)): float(r) for b, r in zip(into, rise, strict=True)})
+    proposals = []
+    for (code, into), rise in relative.items():
+        if movable is None:  # both ways, each code tested as the other's neighbour
+            back = relative.get((into, code), math.inf)
+            rise = max(rise, back)
+        if rise <= tolerance:
+            proposals.append((rise, code, into))
     merges, involved = [], set()
     for _, code, into in sorted(proposals):
         if code not in involved and into not in involved:
