@@ -178,6 +178,11 @@ def test_one_step_inverse_merges_the_arm_middle_row_and_ac_state_does_not():
             objective="one_step_inverse",
             steps=600,
             batch_size=128,
+            # the counterexample's setting: a fixed codebook smaller than the state
+            # count, the codebook at 40% of the steps (not grown, no plateau rule)
+            grow_codebook=False,
+            quantize_after=0.4,
+            warmup_limit=0.4,
             bottleneck=BottleneckConfig(n_codes=NUM_CELLS - 2),
         ),
         progress=False,

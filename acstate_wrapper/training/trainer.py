@@ -111,6 +111,8 @@ class TrainConfig:
             quantizing the features may cost, as a fraction of the chance loss
             ``log(n_actions)``: the codebook starts at ``bottleneck.n_codes`` codes and
             doubles while it costs more (capacity follows the data).
+        grow_codebook: let the codebook grow so (False: exactly ``bottleneck.n_codes``,
+            as in experiments that give a model fewer codes than states on purpose).
         parsimony_tolerance: after training, two codes merge when reporting one for
             the other raises the held-out inverse loss by less than this fraction of
             ``log(n_actions)`` per pair they touch (see
@@ -152,6 +154,7 @@ class TrainConfig:
     finetune_lr: float = 0.0
     merge_tolerance: float = 0.5
     capacity_tolerance: float = 0.015
+    grow_codebook: bool = True
     parsimony_tolerance: float = MERGE_TOLERANCE
     merge_codes: bool = True
     restart_until: float = 0.0
@@ -514,7 +517,7 @@ class Trainer:
         tolerance = config.capacity_tolerance * math.log(model.config.n_actions)
         continuous = self.val_probe.short_inverse_loss(model) if self._trains_inverse else 0.0
         model.quantizer.initialise(features)
-        grows = self._trains_inverse and hasattr(model.quantizer, "merge")
+        grows = config.grow_codebook and self._trains_inverse and hasattr(model.quantizer, "merge")
         while grows and 2 * model.n_codes <= limit:
             if self.val_probe.short_inverse_loss(model) - continuous <= tolerance:
                 break
