@@ -68,6 +68,27 @@ def exo_probe_accuracy(
     return endo_state_accuracy(code_to_endo(train_codes, train_exo), test_codes, test_exo)
 
 
+def exo_noise_figures(
+    train_codes: np.ndarray, train_exo: np.ndarray, test_codes: np.ndarray, test_exo: np.ndarray
+) -> dict[str, float]:
+    """How little the codes tell a categorical exogenous state (the house's camera
+    elevation), in %: ``exo_probe``, the held-out accuracy of :func:`exo_probe_accuracy`;
+    ``exo_ignoring``, the paper's exogenous-noise-ignoring accuracy of that probe against
+    the chance level of the values seen in training.
+
+    Example:
+        >>> codes, exo = np.array([0, 0, 1, 1]), np.array([0, 1, 0, 1])
+        >>> exo_noise_figures(codes, exo, codes, exo)
+        {'exo_ignoring': 100.0, 'exo_probe': 50.0}
+    """
+    probe = exo_probe_accuracy(train_codes, train_exo, test_codes, test_exo)
+    n_values = len(np.unique(train_exo))
+    return {
+        "exo_ignoring": 100 * exo_ignoring_accuracy(probe, n_values),
+        "exo_probe": 100 * probe,
+    }
+
+
 def exo_ignoring_accuracy(probe_accuracy: float, n_exo_values: int) -> float:
     """The paper's exogenous-noise-ignoring accuracy, ``1 - (E - c) / (1 - c)``.
 

@@ -32,6 +32,7 @@ from acstate_wrapper.metrics import (
     code_to_endo,
     cooccurrence,
     evaluate_codes,
+    exo_noise_figures,
 )
 from acstate_wrapper.nn.model import ACStateModel
 from acstate_wrapper.planning.latent_mdp import LatentMDP
@@ -139,6 +140,17 @@ def markov_summary(
         valid=test_traj.horizon > 0,
     )
     return {**dataclasses.asdict(found), "message": found.message()}
+
+
+def categorical_exo_figures(
+    train_traj: Trajectory, test_traj: Trajectory, train_codes: np.ndarray, test_codes: np.ndarray
+) -> dict[str, float]:
+    """The exo-noise figures where both runs record one categorical exogenous value a
+    step (structured exogenous states, such as NineMaze's positions, have none)."""
+    exo = (train_traj.exo_states, test_traj.exo_states)
+    if any(e is None or e.ndim != 1 or e.dtype.kind not in "iu" for e in exo):
+        return {}
+    return exo_noise_figures(train_codes, exo[0], test_codes, exo[1])
 
 
 def codebook_record(result: TrainResult) -> dict[str, Any]:
@@ -270,6 +282,7 @@ def discover(
         memorised=result.memorised,
         history=result.history,
         run=run_record(config),
+        exo=categorical_exo_figures(trajectory, held_out, train_codes, test_codes),
         codebook=codebook_record(result),
         diagnosis={
             **({} if diagnosis is None else diagnosis.as_dict()),

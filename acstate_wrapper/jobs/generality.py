@@ -27,9 +27,8 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from acstate_wrapper.jobs.discover import collect_runs, discover
+from acstate_wrapper.jobs.discover import discover
 from acstate_wrapper.jobs.seeds import aggregate_rows
-from acstate_wrapper.jobs.tables.house import exo_noise_figures
 from acstate_wrapper.jobs.tables.result import TableResult
 from acstate_wrapper.training.trainer import TrainConfig
 from exo_envs.suite import SUITE_SPECS
@@ -207,7 +206,7 @@ def run_seed(
     tests pass a tiny one.
     """
     config = None if train_config is None else replace(train_config, seed=seed)
-    model, report = discover(
+    _, report = discover(
         case.env_id,
         samples=samples,
         seed=seed,
@@ -232,12 +231,9 @@ def run_seed(
         "minutes": sum(report.timings.values()) / 60,
     }
     if case.targets.exo_ignoring is not None:
-        # the same runs again (collection is deterministic in the seed), for the exo states
-        _, train_traj, held_out = collect_runs(
-            case.env_id, case.env_kwargs, samples, eval_samples, seed, progress=False
-        )
-        codes = model.encode(train_traj.observations), model.encode(held_out.observations)
-        row.update(exo_noise_figures(train_traj, held_out, *codes))
+        if not report.exo:
+            raise ValueError(f"{case.env_id} reports no categorical info['exo_state'] to score")
+        row.update(report.exo)
     missed = case.targets.missed(row)
     markov = report.diagnosis.get("markov", {})
     return {

@@ -65,6 +65,10 @@ class DiscoveryReport:
     diagnosis: dict[str, Any] = field(default_factory=dict)
     """:class:`~acstate_wrapper.training.evaluation.TrainDiagnosis` as a dict, with its
     ``problems``: what says, without ground truth, that the codes are not to be trusted."""
+    exo: dict[str, float] = field(default_factory=dict)
+    """:func:`~acstate_wrapper.metrics.exo_noise_figures` of the held-out codes where
+    both trajectories record one categorical ``info["exo_state"]`` per step (the
+    house's camera elevation); empty otherwise."""
     codebook: dict[str, Any] = field(default_factory=dict)
     """The capacity chosen from the data: ``size`` (codes the codebook grew to) and
     ``codes_before_merge`` / ``codes_after_merge`` (the final merge test's)."""

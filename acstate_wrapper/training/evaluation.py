@@ -221,26 +221,45 @@ class HeldOutProbe:
         return float(terms[objective.main_loss]), codes
 
 
+class Plateau:
+    """Whether a held-out loss has stopped falling: ``patience`` validations in a row
+    without a fall of at least ``tolerance`` below the best so far (the warm-up's end;
+    whether the head has learned what it can before the merge test)."""
+
+    def __init__(self, patience: int, tolerance: float) -> None:
+        self.patience, self.tolerance = patience, tolerance
+        self.best, self.stale = float("inf"), 0
+
+    def update(self, loss: float) -> bool:
+        """Count ``loss``; True when it is a new best (by more than ``tolerance``)."""
+        if loss < self.best - self.tolerance:
+            self.best, self.stale = loss, 0
+            return True
+        self.stale += 1
+        return False
+
+    @property
+    def plateaued(self) -> bool:
+        return self.stale >= self.patience
+
+
 class EarlyStopping:
-    """The best state so far by validation loss, and whether patience has run out."""
+    """The best state so far by validation loss, and whether patience has run out (a
+    :class:`Plateau` with no tolerance: any fall counts)."""
 
     def __init__(self, model: ACStateModel, patience: int) -> None:
-        self.patience = patience
-        self.best_loss, self.best_step = float("inf"), 0
+        self.plateau = Plateau(patience, 0.0)
+        self.best_step = 0
         self.best_state: dict[str, Any] = copy.deepcopy(model.state_dict())
-        self.stale = 0
 
     def update(self, model: ACStateModel, step: int, val_loss: float) -> None:
-        if val_loss < self.best_loss:
-            self.best_loss, self.best_step = val_loss, step
+        if self.plateau.update(val_loss):
+            self.best_step = step
             self.best_state = copy.deepcopy(model.state_dict())
-            self.stale = 0
-        else:
-            self.stale += 1
 
     @property
     def should_stop(self) -> bool:
-        return self.stale >= self.patience
+        return self.plateau.plateaued
 
     def restore_best(self, model: ACStateModel) -> None:
         model.load_state_dict(self.best_state)
@@ -267,26 +286,6 @@ class MemorisationMonitor:
             ),
             stacklevel=4,
         )
-
-
-class Plateau:
-    """Whether a held-out loss has stopped falling: ``patience`` validations in a row
-    without a fall of at least ``tolerance`` below the best so far (the warm-up's end;
-    whether the head has learned what it can before the merge test)."""
-
-    def __init__(self, patience: int, tolerance: float) -> None:
-        self.patience, self.tolerance = patience, tolerance
-        self.best, self.stale = float("inf"), 0
-
-    def update(self, loss: float) -> None:
-        if loss < self.best - self.tolerance:
-            self.best, self.stale = loss, 0
-        else:
-            self.stale += 1
-
-    @property
-    def plateaued(self) -> bool:
-        return self.stale >= self.patience
 
 
 @torch.no_grad()

@@ -237,19 +237,12 @@ def merge_indistinguishable(
         return MergeReport(before, before, 0)
     scorer = _InverseScorer(model)
     rounds = 0
-    movable: set[int] | None = None
+    movable: set[int] | None = None  # on the held-out part, every code may merge
     for index, part in enumerate(parts):
         t, k = all_pairs(part, max_k)
         while True:
             triples = _triples(codes[index], part, t, k, short_k, model.n_codes)
-            if index == 0:  # the codes left for the training part: too little evidence
-                evidence = _evidence(triples)
-                movable = {
-                    code
-                    for code in np.unique(np.concatenate(codes)).tolist()
-                    if evidence.get(code, 0.0) < MIN_EVIDENCE
-                }
-            merges = _merge_round(scorer, triples, tolerance, None if index == 0 else movable)
+            merges = _merge_round(scorer, triples, tolerance, movable)
             if not merges:
                 break
             rounds += 1
@@ -257,5 +250,12 @@ def merge_indistinguishable(
                 quantizer.merge(code, into)
                 for part_codes in codes:
                     part_codes[part_codes == code] = into
+        # the training part tests only the codes with too little held-out evidence
+        evidence = _evidence(triples)
+        movable = {
+            code
+            for code in np.unique(np.concatenate(codes)).tolist()
+            if evidence.get(code, 0.0) < MIN_EVIDENCE
+        }
     model.train(was_training)
     return MergeReport(before, len(np.unique(np.concatenate(codes))), rounds)

@@ -523,8 +523,7 @@ class Trainer:
                 break
             model.resize_codebook(2 * model.n_codes)
             model.quantizer.initialise(features)
-        self.stopping = EarlyStopping(model, config.patience)
-        self.settled = Plateau(SETTLED_VALIDATIONS, config.warmup_tolerance)
+        self.stopping = EarlyStopping(model, config.patience)  # the codebook's new shape
         if config.finetune_lr == 0 and self.train_pairs.prepared:
             self.train_pairs.freeze(model)
             self.val_pairs.freeze(model)

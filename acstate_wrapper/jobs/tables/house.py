@@ -9,13 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from acstate_wrapper.data import Trajectory
 from acstate_wrapper.jobs.discover import collect_runs
 from acstate_wrapper.jobs.tables.result import Scale, TableResult, train_and_score
-from acstate_wrapper.metrics import (
-    exo_ignoring_accuracy,
-    exo_probe_accuracy,
-)
+from acstate_wrapper.metrics import exo_noise_figures
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.nn.encoders import EncoderConfig
 from acstate_wrapper.training.objectives import get_objective
@@ -55,26 +51,6 @@ HOUSE_BASELINE_TRAIN = replace(HOUSE_TRAIN, kl_weight=TrainConfig.kl_weight)
 and the forward model collapse to a single code)."""
 
 
-def exo_noise_figures(
-    train_traj: Trajectory, held_out: Trajectory, train_codes: np.ndarray, test_codes: np.ndarray
-) -> dict[str, float]:
-    """How little the codes tell the exogenous state (the camera elevation), in %.
-
-    ``exo_probe``: held-out accuracy of the best probe from a code to the elevation
-    (each code's most frequent elevation on the training run); ``exo_ignoring``: the
-    paper's exogenous-noise-ignoring accuracy of that probe, against the chance level
-    of the elevations seen in training.
-    """
-    if train_traj.exo_states is None or held_out.exo_states is None:
-        raise ValueError("exo-noise figures need info['exo_state'] on both trajectories")
-    probe = exo_probe_accuracy(train_codes, train_traj.exo_states, test_codes, held_out.exo_states)
-    n_values = len(np.unique(train_traj.exo_states))
-    return {
-        "exo_ignoring": 100 * exo_ignoring_accuracy(probe, n_values),
-        "exo_probe": 100 * probe,
-    }
-
-
 def house_table(
     quick: bool, out: Path, progress: bool = True, seed: int = HOUSE_SEED
 ) -> TableResult:
@@ -104,7 +80,9 @@ def house_table(
                 "method": get_objective(name).label,
                 "objective": name,
                 "accuracy": 100 * metrics.accuracy,
-                **exo_noise_figures(train_traj, held_out, train_codes, test_codes),
+                **exo_noise_figures(
+                    train_codes, train_traj.exo_states, test_codes, held_out.exo_states
+                ),
                 "parsimony": metrics.parsimony,
                 "dde": metrics.dynamics_error,
                 "codes_used": metrics.codes_used,
