@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -11,6 +13,14 @@ from acstate_wrapper.data import Trajectory
 from acstate_wrapper.metrics import code_to_endo, endo_state_accuracy, state_parsimony
 from acstate_wrapper.nn.bottleneck import BottleneckConfig, VectorQuantizer
 from acstate_wrapper.training.evaluation import Plateau
+from acstate_wrapper.training.parsimony import (
+    MERGE_TOLERANCE,
+    MergeTest,
+    _rises,
+    _triples,
+    all_pairs,
+    choose_merges,
+)
 from acstate_wrapper.training.trainer import TrainConfig, train
 
 
@@ -116,3 +126,56 @@ def test_warm_up_plateau() -> None:
     assert plateau.plateaued
     plateau.update(0.3)
     assert not plateau.plateaued
+
+
+def test_merge_rule_needs_shared_contexts_for_its_wide_tolerance() -> None:
+    """A code seen in the contexts of another, where the head cannot tell them apart,
+    merges into it one way at the wide tolerance; without shared contexts the same rise
+    is not evidence (two distant states of a maze), and the narrow rule needs both ways."""
+    alike = MergeTest(overall=0.2, shared=0.1, overlap=0.5)
+    unshared = MergeTest(overall=0.2, shared=0.1, overlap=0.0)
+    differs_there = MergeTest(overall=0.1, shared=0.4, overlap=0.5)
+    assert choose_merges({(1, 0): alike}, MERGE_TOLERANCE, both_ways=True) == [(1, 0)]
+    assert choose_merges({(1, 0): unshared, (0, 1): unshared}, MERGE_TOLERANCE, True) == []
+    assert choose_merges({(1, 0): differs_there}, MERGE_TOLERANCE, both_ways=True) == []
+    narrow = MergeTest(overall=0.03, shared=math.inf, overlap=0.0)
+    assert choose_merges({(1, 0): narrow}, MERGE_TOLERANCE, both_ways=True) == []
+    back = MergeTest(overall=0.04, shared=math.inf, overlap=0.0)
+    pair = choose_merges({(1, 0): narrow, (0, 1): back}, MERGE_TOLERANCE, True)
+    assert pair in ([(1, 0)], [(0, 1)])  # either way round: both pass
+    assert choose_merges({(1, 0): narrow}, MERGE_TOLERANCE, both_ways=False) == [(1, 0)]
+    # each code in one merge a round, the smallest rise first
+    two = {(2, 0): alike, (1, 0): MergeTest(0.1, 0.0, 0.5)}
+    assert choose_merges(two, MERGE_TOLERANCE, both_ways=True) == [(1, 0)]
+
+
+def test_shared_contexts_are_counted_on_the_triples() -> None:
+    """Codes 0 and 1 (one state split in two) follow and precede the same codes; code 3
+    (another state) shares none of their contexts at horizon 1."""
+    rng = np.random.default_rng(0)
+    steps = 4000
+    states = np.zeros(steps + 1, np.int64)
+    actions = rng.integers(2, size=steps)
+    for t in range(steps):  # a ring of 6 states
+        states[t + 1] = (states[t] + (1 if actions[t] else -1)) % 6
+    codes = np.where((states == 0) & (rng.random(steps + 1) < 0.5), 6, states)
+    observations = np.zeros((steps + 1, 1), np.float32)
+    part = Trajectory(observations, actions, 2, np.ones(steps, bool), np.arange(steps, 0, -1))
+    t, k = all_pairs(part, 1)
+    triples = _triples(codes, part, t, k, short_k=1, n=7)
+
+    class Counted:  # the triples' own action frequencies, a head that cannot guess
+        def nll(self, now, later, k, counts):
+            found = np.searchsorted(triples.keys, triples.key(now, later, k))
+            found = np.minimum(found, len(triples.keys) - 1)
+            seen = triples.keys[found] == triples.key(now, later, k)
+            table = triples.counts[found] + 1.0
+            p = np.where(seen[:, None], table / table.sum(1, keepdims=True), 0.5)
+            return -(counts * np.log(p)).sum(axis=1)
+
+    scorer = Counted()
+    base = scorer.nll(triples.now, triples.later, triples.k, triples.counts)
+    rises = _rises(scorer, triples, base, 6, np.array([0, 3]))
+    assert rises.overlap[0] > 0.9 and rises.overlap[1] == 0.0
+    assert abs(rises.shared[0]) < 0.05 and rises.shared[1] == math.inf
+    assert rises.overall[1] > 0.9  # a head that cannot guess: all the information is lost

@@ -10,7 +10,12 @@ rather than a KL weight or a codebook size chosen per environment.
 
 The test runs on the held-out codes alone: pairs ``(c_t, c_{t+k}, k)`` with their
 actions are grouped into distinct triples with action counts, and the inverse head is
-evaluated on the triples a merge would change. Candidates for each code are its
+evaluated on the triples a merge would change. Evidence that two codes are one state is
+positive, not only the absence of a difference: codes seen in the same contexts (the
+same partner code at the same short horizon) whose predictions agree there merge at a
+wide tolerance; the head's guesses for contexts one code was never seen in count only at
+a narrow one (two distant states of a maze share no context, and the multi-step inverse
+loss cannot tell them apart within a short horizon). Candidates for each code are its
 nearest codes *as the inverse head sees them* (its first layer is linear in the code
 vectors, so the head's view of a code is that layer's response to it).
 """
@@ -19,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -36,7 +42,8 @@ little (short training runs, rarely seen states). Measured on held-out merges of
 models (merge test off in training): NineMaze grid seeds 0, 1 and 3 keep their 36
 states apart at 0.05 (seed 1 merges one pair at 0.12); the arm's 128 codes merge to 21
 for 9 states (17 at 0.12), the small house's 27 to 24 for 9 viewpoints, so the merge
-test is safe but leaves most exogenous splits (parsimony below 0.9 there)."""
+test is safe but leaves most exogenous splits (parsimony below 0.9 there): those merge
+under the shared-context rule (:data:`SHARED_TOLERANCE`)."""
 MIN_EVIDENCE = 32
 """Short-horizon pairs a code must touch for a merge test on a part. With little
 evidence a code can seem to merge with anything: NineMaze, a one-step code of one state
@@ -46,6 +53,23 @@ none at 128. Codes with less held-out evidence are tested on the training part, 
 their state has four times the steps."""
 CANDIDATES = 8
 """Codes tested as merge targets of each code: its nearest as the inverse head sees them."""
+SHARED_TOLERANCE = 0.25
+"""The largest rise, as a fraction of the action information, on the contexts two
+codes share (the same partner code at the same short horizon, both seen held out) at
+which they count as one when they share at least :data:`MIN_OVERLAP` of their contexts.
+On shared contexts the test compares like with like, so the tolerance can be wider than
+:data:`MERGE_TOLERANCE`, which also weighs the head's guesses for contexts only one
+code was seen in. Measured on saved models: exogenous splits of one arm state rise by
+-0.5 to 0.2 (a few to 0.8), distinct arm states by at least 0.8 one way and 1.1 the
+other; NineMaze distinct states that share contexts by at least 0.59 (both ways 0.67)."""
+MIN_OVERLAP = 0.1
+"""The least fraction of their short pairs two codes must share for the shared-context
+test: positive evidence that they are seen in the same situations. Distant states of one
+maze share none (NineMaze: 0.00 for every distinct pair whose overall rise is below 0.3),
+so the head's guesses about them are never taken as evidence that they are one state;
+exogenous splits of an arm state share 0.13-0.36 before any merge, 0.4-0.9 after."""
+MAX_K_KEY = 4096
+"""Horizons are below this in triple keys."""
 MAX_PAIRS = 200_000
 """Held-out pairs used at most (evenly spaced): enough for every code, bounded in memory."""
 
@@ -68,6 +92,12 @@ class _Triples:
     k: np.ndarray
     counts: np.ndarray  # [T, n_actions]
     short: np.ndarray  # bool[T]: k <= short_k
+    n_codes: int
+    keys: np.ndarray  # sorted int64[T]: :meth:`key` of each triple
+
+    def key(self, now: np.ndarray, later: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """One integer per ``(now, later, k)``, the same for the same triple."""
+        return (now.astype(np.int64) * (self.n_codes + 1) + later) * (MAX_K_KEY + 1) + k
 
 
 def all_pairs(part: Trajectory, max_k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -87,12 +117,12 @@ def _triples(
     codes: np.ndarray, part: Trajectory, t: np.ndarray, k: np.ndarray, short_k: int, n: int
 ) -> _Triples:
     now, later = codes[t], codes[t + k]
-    key = (now * (n + 1) + later) * (int(k.max()) + 1) + k
+    key = (now.astype(np.int64) * (n + 1) + later) * (MAX_K_KEY + 1) + k
     unique, first, inverse = np.unique(key, return_index=True, return_inverse=True)
     counts = np.zeros((len(unique), part.n_actions), dtype=np.float64)
     np.add.at(counts, (inverse.ravel(), part.actions[t]), 1.0)
     kept_k = k[first]
-    return _Triples(now[first], later[first], kept_k, counts, kept_k <= short_k)
+    return _Triples(now[first], later[first], kept_k, counts, kept_k <= short_k, n, unique)
 
 
 class _InverseScorer:
@@ -143,16 +173,42 @@ def _evidence(triples: _Triples) -> dict[int, float]:
     return dict(zip(codes.tolist(), totals.tolist(), strict=True))
 
 
+class MergeTest(NamedTuple):
+    """One way of one candidate merge, reporting a code as another: the loss rise over
+    every pair, the rise on the contexts both share, and the fraction of contexts shared
+    (rises relative to the action information, see :class:`_Rises`)."""
+
+    overall: float
+    shared: float
+    overlap: float
+
+
+@dataclass(frozen=True)
+class _Rises:
+    """What reporting one code as each of some candidates does to the held-out loss.
+
+    ``overall``: the rise per touched pair over every pair (short and all horizons, the
+    larger); ``shared``: the rise per pair over the short pairs whose substituted triple
+    was seen too (the contexts both codes share); ``overlap``: the fraction of the short
+    pairs so shared. Rises are relative to the action information of the touched short
+    pairs (chance minus their loss, per pair)."""
+
+    overall: np.ndarray
+    shared: np.ndarray
+    overlap: np.ndarray
+
+
 def _rises(
     scorer: _InverseScorer, triples: _Triples, base: np.ndarray, code: int, into: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """Loss rise per touched pair (short horizons, all horizons) of reporting ``code`` as
-    each code of ``into``, and the action information of the touched short pairs: chance
-    minus their loss, per pair."""
+) -> _Rises:
+    """The :class:`_Rises` of reporting ``code`` as each code of ``into``."""
     touched = np.flatnonzero((triples.now == code) | (triples.later == code))
     n_into = len(into)
     now = np.repeat(triples.now[None, touched], n_into, 0)
     later = np.repeat(triples.later[None, touched], n_into, 0)
+    # a pair from ``code`` to a candidate (or to itself) is no context the two share
+    partner = np.where(triples.now[touched] == code, triples.later[touched], triples.now[touched])
+    outside = (partner[None] != into[:, None]) & (partner[None] != code)
     now = np.where(now == code, into[:, None], now)
     later = np.where(later == code, into[:, None], later)
     counts = triples.counts[touched]
@@ -162,43 +218,77 @@ def _rises(
     pairs = counts.sum(axis=1)
     short = triples.short[touched]
     n_short = max(1.0, pairs[short].sum())
+    chance = math.log(triples.counts.shape[1])
+    information = max(chance - base[touched][short].sum() / n_short, 1e-9)
     rise_short = rise[:, short].sum(axis=1) / n_short
     rise_all = rise.sum(axis=1) / max(1.0, pairs.sum())
-    chance = math.log(triples.counts.shape[1])
-    information = chance - base[touched][short].sum() / n_short
-    return rise_short, rise_all, information
+    seen = np.isin(triples.key(now, later, k.reshape(n_into, -1)), triples.keys)
+    shared = seen & outside & short[None]
+    n_shared = (shared * pairs[None]).sum(axis=1)
+    rise_shared = np.where(shared, rise, 0.0).sum(axis=1) / np.maximum(n_shared, 1.0)
+    return _Rises(
+        overall=np.maximum(rise_short, rise_all) / information,
+        shared=np.where(n_shared > 0, rise_shared / information, np.inf),
+        overlap=n_shared / np.maximum((outside * short[None] * pairs[None]).sum(axis=1), 1.0),
+    )
 
 
 def _merge_round(
     scorer: _InverseScorer, triples: _Triples, tolerance: float, movable: set[int] | None
 ) -> list[tuple[int, int]]:
-    """The merges of one round: each code at most once, smallest rise first. A merge must
-    pass both ways (reporting ``a`` as ``b`` and ``b`` as ``a``): one way alone is fooled
-    by a head whose predictions for one code do not carry over to held-out data, which
-    then seem improved by another state's code (NineMaze grid, seeds 1-3: distinct
-    states at -0.08 to 0.03 one way). With ``movable``, only those codes merge, into
-    codes that stay, tested one way."""
+    """The merges of one round: each code at most once, smallest rise first.
+
+    ``a`` merges into ``b`` (reports as ``b``) when the two are *alike*: they share at
+    least :data:`MIN_OVERLAP` of their short contexts, and reporting ``a`` as ``b``
+    raises the loss by at most :data:`SHARED_TOLERANCE` both on those contexts and over
+    every pair. Codes without that positive evidence merge only at the narrow
+    ``tolerance``, both ways: one way alone is fooled by a head whose predictions for
+    one code do not carry over to held-out data (NineMaze grid, seeds 1-3: distinct
+    states that share no context at -0.08 to 0.03 one way). With ``movable``, only
+    those codes merge, into codes that stay, tested one way."""
     evidence = _evidence(triples)
     present = np.array(sorted(code for code, n in evidence.items() if n >= MIN_EVIDENCE))
     if len(present) < 2:
         return []
     base = scorer.nll(triples.now, triples.later, triples.k, triples.counts)
     neighbours = scorer.neighbours(present, min(CANDIDATES, len(present) - 1))
-    relative: dict[tuple[int, int], float] = {}
+    tests: dict[tuple[int, int], MergeTest] = {}
     for code in present.tolist():
         if movable is not None and code not in movable:
             continue
         into = neighbours[code]
-        rise_short, rise_all, information = _rises(scorer, triples, base, code, into)
-        rise = np.maximum(rise_short, rise_all) / max(information, 1e-9)
-        relative.update({(code, int(b)): float(r) for b, r in zip(into, rise, strict=True)})
+        rises = _rises(scorer, triples, base, code, into)
+        for index, b in enumerate(into.tolist()):
+            tests[(code, b)] = MergeTest(
+                float(rises.overall[index]),
+                float(rises.shared[index]),
+                float(rises.overlap[index]),
+            )
+    return choose_merges(tests, tolerance, both_ways=movable is None)
+
+
+def choose_merges(
+    tests: dict[tuple[int, int], MergeTest], tolerance: float, both_ways: bool
+) -> list[tuple[int, int]]:
+    """The merges ``(code, into)`` that the tests allow, each code in at most one,
+    smallest rise first. ``tests[(a, b)]`` is reporting ``a`` as ``b`` (see
+    :func:`_merge_round` for the rule). ``both_ways=False`` tests the narrow rule one way.
+
+    Example:
+        >>> alike, unshared = MergeTest(0.2, 0.1, 0.5), MergeTest(0.2, 0.1, 0.0)
+        >>> choose_merges({(1, 0): alike, (3, 2): unshared}, 0.05, both_ways=True)
+        [(1, 0)]
+    """
     proposals = []
-    for (code, into), rise in relative.items():
-        if movable is None:  # both ways, each code tested as the other's neighbour
-            back = relative.get((into, code), math.inf)
-            rise = max(rise, back)
-        if rise <= tolerance:
-            proposals.append((rise, code, into))
+    for (code, into), (overall, shared, overlap) in tests.items():
+        # alike: seen in the same contexts, and the head cannot tell them apart on those
+        # or on any others; ``code`` then reports as ``into`` (one way is what a merge does)
+        alike = overlap >= MIN_OVERLAP and max(overall, shared) <= SHARED_TOLERANCE
+        if both_ways and not alike:  # else both ways, at the narrow tolerance
+            back = tests.get((into, code))
+            overall = max(overall, math.inf if back is None else back.overall)
+        if alike or overall <= tolerance:
+            proposals.append((overall, code, into))
     merges, involved = [], set()
     for _, code, into in sorted(proposals):
         if code not in involved and into not in involved:
@@ -218,8 +308,9 @@ def merge_indistinguishable(
     """Merge, round after round, codes whose merge raises the inverse loss of
     ``held_out``, per pair they touch, by at most ``tolerance`` times the action
     information of those pairs (chance minus their loss; see :data:`MERGE_TOLERANCE`),
-    both at horizons up
-    to ``short_k`` and up to ``max_k``; return what changed (codes on both parts).
+    both at horizons up to ``short_k`` and up to ``max_k``, or by at most
+    :data:`SHARED_TOLERANCE` for codes seen in the same contexts (see
+    :func:`_merge_round`); return what changed (codes on both parts).
 
     Codes that ``held_out`` shows too little (fewer than :data:`MIN_EVIDENCE` pairs:
     rare states, or codes of the training block alone) are tested on ``training``
