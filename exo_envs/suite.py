@@ -2,7 +2,8 @@
 
 Every id is a :class:`~exo_envs.stock.env.StockExoEnv` (entry point by string: importing
 this module imports neither minigrid, cv2 nor pygame). Frames are 48x48 per tile; a
-``Panel`` id tiles the agent with 3 randomly driven copies (96x96). ``MiniGrid`` ids need
+``Panel`` id tiles the agent with 3 randomly driven copies (96x96); ``Overlay`` sprites are
+translucent (:data:`SPRITE_OPACITY`). ``MiniGrid`` ids need
 the ``minigrid`` extra and say so at ``gym.make``. Every kwarg can be overridden:
 ``gym.make("ExoEnvs/TaxiOverlay-v0", size=64, noise=[{"kind": "lighting"}])``.
 
@@ -19,16 +20,22 @@ from __future__ import annotations
 from typing import Any
 
 ENTRY_POINT = "exo_envs.stock.env:StockExoEnv"
-OVERLAY: list[dict[str, Any]] = [{"kind": "overlay", "num_sprites": 3}]
+SPRITE_OPACITY = 0.5
+"""Sprites in the suite are translucent: the agent shows through them, so the frame still
+tells the endogenous state, as an Ex-BMDP requires. Opaque sprites (``opacity=1``) hide
+the agent outright in some frames, and then no encoder can tell the state from the frame
+alone (measured by ``benchmarks/overlay_occlusion.py`` over 3,000 random steps: fully
+hidden in 15% of MiniGridEmpty8x8 frames, 7% of FrozenLake8x8's, 4% of CliffWalking's)."""
+OVERLAY: list[dict[str, Any]] = [{"kind": "overlay", "num_sprites": 3, "opacity": SPRITE_OPACITY}]
 PANEL: list[dict[str, Any]] = [{"kind": "panel", "copies": 3}]
 MIXED: list[dict[str, Any]] = [
     {"kind": "background", "key_colour": [0, 0, 0]},  # MiniGrid's black floor
-    {"kind": "overlay", "num_sprites": 2, "shape": "disc"},
+    {"kind": "overlay", "num_sprites": 2, "shape": "disc", "opacity": SPRITE_OPACITY},
     {"kind": "lighting"},
     {"kind": "camera"},
 ]
 SHIFTED: list[dict[str, Any]] = [
-    {"kind": "overlay", "num_sprites": 3},
+    *OVERLAY,
     {"kind": "lighting"},
     {"kind": "shift", "at_step": 100, "mode": "move"},
 ]

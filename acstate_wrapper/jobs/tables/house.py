@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,10 +11,7 @@ import numpy as np
 from acstate_wrapper.jobs.discover import collect_runs
 from acstate_wrapper.jobs.tables.result import Scale, TableResult, train_and_score
 from acstate_wrapper.metrics import exo_noise_figures
-from acstate_wrapper.nn.bottleneck import BottleneckConfig
-from acstate_wrapper.nn.encoders import EncoderConfig
 from acstate_wrapper.training.objectives import get_objective
-from acstate_wrapper.training.trainer import TrainConfig
 
 # ---------------------------------------------------------------- house navigation
 HOUSE_ENV_ID = "ExoEnvs/HouseNav-v0"
@@ -26,29 +22,11 @@ HOUSE_METHODS = ("autoencoder", "forward", "simclr", "acstate")
 """The paper's Matterport baselines (auto-encoder, generative, SimCLR) and AC-State."""
 HOUSE_PAPER_KEYS = ["accuracy", "exo_ignoring", "parsimony"]
 """The paper shows these three for Matterport only as a bar chart (no numbers in the text)."""
-HOUSE_FULL = Scale(samples=2_000, eval_samples=3_000, steps=1500, batch_size=64)
-"""Not the paper's 20,000 samples: with ten times the data the same settings merge
-neighbouring viewpoints (AC-State 53% viewpoint accuracy on 5 codes at 20,000)."""
+HOUSE_FULL = Scale(samples=2_000, eval_samples=3_000)
+"""2,000 samples, the training defaults: every method trains with the one default
+configuration (the house's 20,000-sample default layout is a case of
+``acstate bench generality``)."""
 HOUSE_QUICK = Scale(samples=300, eval_samples=200, steps=20, batch_size=32)
-HOUSE_TRAIN = TrainConfig(
-    max_k=6,
-    kl_weight=7e-3,
-    finetune_lr=1.0,
-    encoder=EncoderConfig(hidden=128),
-    bottleneck=BottleneckConfig(n_codes=32),
-)
-"""AC-State's settings. The elevation changes more pixels than a move does, so the
-warm-up's k-means splits each viewpoint by elevation; the encoder keeps learning once
-quantizing (``finetune_lr=1``) so the KL can pull those codes together until they merge.
-The window is narrow and seed-dependent (measured, seeds 0-3 at KL 0.005 / 0.007 /
-0.008 / 0.01: elevation splits kept at 0.005, neighbouring viewpoints merged at 0.01 for
-seeds 0 and 2; at 0.007 seed 0 gives 100% viewpoint and 91% exo-ignoring accuracy, seed
-2 81%, seed 1 58%). The one setting per environment left: with the default
-configuration the held-out merge test (:mod:`acstate_wrapper.training.parsimony`) keeps
-the elevation splits (22 codes, 27% exo-noise-ignoring accuracy, seed 0)."""
-HOUSE_BASELINE_TRAIN = replace(HOUSE_TRAIN, kl_weight=TrainConfig.kl_weight)
-"""The baselines': the same but for the default KL weight (at AC-State's, the autoencoder
-and the forward model collapse to a single code)."""
 
 
 def house_table(
@@ -73,7 +51,6 @@ def house_table(
             held_out,
             progress,
             seed,
-            base=HOUSE_TRAIN if name == "acstate" else HOUSE_BASELINE_TRAIN,
         )
         rows.append(
             {
@@ -112,10 +89,8 @@ def house_table(
             f"redrawn every step), {scale.samples} random-policy samples, seed {seed}, "
             f"at most {scale.steps} gradient steps per method; metrics on a fresh held-out "
             f"trajectory of {scale.eval_samples} steps.",
-            "Every method shares the MLP encoder, Gaussian bottleneck and 32-code VQ; only "
-            f"the objective and the KL weight differ (AC-State {HOUSE_TRAIN.kl_weight:g}, "
-            f"the baselines {HOUSE_BASELINE_TRAIN.kl_weight:g}: at AC-State's the "
-            "autoencoder and forward model collapse to one code). Viewpoint accuracy maps "
+            "Every method trains with the default configuration (the same encoder, "
+            "bottleneck and codebook rule); only the objective differs. Viewpoint accuracy maps "
             "each code to its most frequent viewpoint on the training run; the elevation "
             "probe maps each code to its most frequent elevation there, and "
             "exo-noise-ignoring accuracy is the paper's 1 - (E - 33.33) / (100 - 33.33) of "
@@ -124,8 +99,6 @@ def house_table(
             "The paper reports its Matterport results (20,000 samples of a real house, ViT "
             "encoders) only as a bar chart: AC-State highest on viewpoint accuracy, "
             "exo-noise-ignoring accuracy and state parsimony, the baselines capturing the "
-            'viewpoint and the elevation both. No numbers are given, hence "-". At the '
-            "paper's 20,000 samples these settings merge neighbouring viewpoints here "
-            "(AC-State 53% viewpoint accuracy on 5 codes), so the table uses 2,000.",
+            'viewpoint and the elevation both. No numbers are given, hence "-".',
         ],
     )
