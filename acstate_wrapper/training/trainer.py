@@ -39,6 +39,7 @@ from acstate_wrapper.training.evaluation import (
     TrainDiagnosis,
     diagnose,
 )
+from acstate_wrapper.training.lumpability import LumpabilityReport, split_unlumpable
 from acstate_wrapper.training.objectives import PairBatch, get_objective
 from acstate_wrapper.training.pairs import PairSource
 from acstate_wrapper.training.parsimony import (
@@ -230,6 +231,9 @@ class TrainResult:
     """Codes the codebook grew to (see ``TrainConfig.capacity_tolerance``)."""
     merge: MergeReport | None = None
     """Codes before and after the final merge test, or None where it did not run."""
+    lumpability: LumpabilityReport | None = None
+    """Codes before and after undoing the merges the latent forward model contradicts
+    (objectives with one, such as ``acdf``), or None where that did not run."""
 
 
 SETTLED_VALIDATIONS = 2
@@ -426,6 +430,7 @@ class Trainer:
         bar.close()
         self.stopping.restore_best(self.model)
         merge = self._merge_indistinguishable()
+        lumpability = self._split_unlumpable(merge)
         diagnosis = self._diagnose()
         self.model.eval()
         return TrainResult(
@@ -436,6 +441,7 @@ class Trainer:
             diagnosis=diagnosis,
             codebook_size=self.model.n_codes,
             merge=merge,
+            lumpability=lumpability,
         )
 
     @property
@@ -460,6 +466,14 @@ class Trainer:
             config.parsimony_tolerance,
             training=self.train_pairs.part,
         )
+
+    def _split_unlumpable(self, merge: MergeReport | None) -> LumpabilityReport | None:
+        """For an objective with a latent forward model (ACDF): undo the final merge
+        test's merges whose codes lead elsewhere under some action, counted on both
+        parts (see :mod:`acstate_wrapper.training.lumpability`)."""
+        if merge is None or self.objective.head != "latent_forward":
+            return None
+        return split_unlumpable(self.model, [self.val_part, self.train_pairs.part])
 
     def _diagnose(self) -> TrainDiagnosis:
         """Check the trained codes without ground truth; warn about each problem."""

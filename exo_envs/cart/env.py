@@ -4,6 +4,15 @@ One controlled cart and ``num_exo`` distractor carts each run round their own co
 the ring track (:mod:`exo_envs.cart.ring`). The action moves the controlled cart only;
 every distractor takes its own uniformly random action from ``env.np_random`` on every
 step, before the step's observation is drawn.
+
+Checked against the authors' code (``midi-lab/acdf``, ``periodic_cart_builder.py`` and
+``periodic_cart_env.py``): the same ring (half period 5, 40 positions, clockwise from
+the top left), the same junction table and jump-then-move-on rule, 8 distractors with
+their own random actions, and the same observation: each cart's ring picture, the
+controlled one first, side by side (they concatenate the nine 11 x 11 pictures along
+the width: 11 x 99), one value per cell. Differences: the values (theirs track 2,
+junctions 3, cart 9; here 60, 150, 255 on ``uint8``), and their runs put all carts at
+random positions again every 200 steps, where this env runs on until truncated.
 """
 
 from __future__ import annotations
@@ -42,10 +51,12 @@ class PeriodicCartEnv(ExoBMDPEnv[np.ndarray]):
 
     ## Observation Space
     Each cart's ring picture (track 60, junctions 150, the cart 255), the controlled one
-    leftmost. ``obs_type="grid"``: ``Box(0, 255, (2h + 1, (2h + 1) * (1 + num_exo)),
-    uint8)``, one value per ring cell (11 x 99 by default; fast on a CPU).
-    ``obs_type="pixels"`` (default): the same as a grey RGB image, each cell
-    ``cell_pixels`` pixels a side (``uint8[44, 396, 3]`` by default).
+    leftmost. ``obs_type="grid"`` (the paper's observation, used by ``acstate bench
+    acdf``): ``Box(0, 255, (2h + 1, (2h + 1) * (1 + num_exo)), uint8)``, one value per
+    ring cell (11 x 99 by default; fast on a CPU). ``obs_type="pixels"`` (default, an
+    image as the other built-in envs give and SB3's checker expects): the same picture
+    as a grey RGB image, each cell ``cell_pixels`` pixels a side (``uint8[44, 396, 3]``
+    by default).
 
     ## Rewards
     Always 0 (reward-free).

@@ -48,7 +48,9 @@ from acstate_wrapper.jobs.tables.result import Scale, TableResult, train_and_sco
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.planning.latent_mdp import LatentMDP
 from acstate_wrapper.planning.open_loop import open_loop_success
+from acstate_wrapper.training.lumpability import LumpabilityReport
 from acstate_wrapper.training.objectives import get_objective
+from acstate_wrapper.training.parsimony import MergeReport
 from acstate_wrapper.training.trainer import TrainConfig
 
 OBJECTIVES = ("acstate", "acdf")
@@ -162,10 +164,14 @@ CART_ENV_ID = "ExoEnvs/PeriodicCart-v0"
 CART_KWARGS: dict[str, Any] = {"obs_type": "grid"}
 CART_SEED = 0
 CART_TRAIN = TrainConfig(max_k=10, bottleneck=BottleneckConfig(n_codes=64))
-"""The trainer's defaults (the encoder frozen once quantising), K=10, 64 codes. With
-the encoder training on (``finetune_lr=1``) every KL weight tried merged true positions
-(3,000 samples, 1,500 steps, AC-State: KL 0.01 gives 4 codes and 18% accuracy, KL 0.002
-8 codes and 27%)."""
+"""The trainer's defaults (the encoder frozen once quantising), K=10, 64 codes, the same
+for both objectives. Both keep the 40 positions apart until training ends (5,000
+samples, seed 0); then the final merge test, which asks the inverse head only, merges
+them to 8 codes (25% accuracy) for both, and ACDF's lumpability step
+(:mod:`acstate_wrapper.training.lumpability`) undoes the merges its forward statistics
+contradict. With the encoder training on (``finetune_lr=1``, as in the authors' code)
+both objectives merged true positions before the merge test (KL 0: 8 and 9 codes, 28%
+and 35% accuracy; KL 0.01 and 0.002 gave AC-State 4 and 8 codes on 3,000 samples)."""
 
 
 def chain_of(env: gym.Env, flip_prob: float) -> TabularChain:
@@ -249,7 +255,7 @@ def _neural_verdicts(
         base = replace(TABULAR_TRAIN, max_k=k, warmup_k=min(k, TABULAR_TRAIN.warmup_k))
         for objective in OBJECTIVES:
             result, *_ = train_and_score(
-                objective, base, scale.neural, env, train_traj, held_out, False, seed
+                objective, scale.neural, env, train_traj, held_out, False, seed, base
             )
             name, n_cells = learned_verdict(result.model, env)
             verdicts[(objective, k)] = f"{name} ({n_cells})"
@@ -285,7 +291,7 @@ def cart_rows(scale: AcdfScale, progress: bool, seed: int = CART_SEED) -> list[d
     for objective in OBJECTIVES:
         start = time.perf_counter()
         result, metrics, train_codes, _ = train_and_score(
-            objective, CART_TRAIN, scale.cart, env, train_traj, held_out, progress, seed
+            objective, scale.cart, env, train_traj, held_out, progress, seed, CART_TRAIN
         )
         model = result.model
         mdp = LatentMDP.from_codes(train_codes, train_traj.actions, model.n_codes, 2)
@@ -295,6 +301,8 @@ def cart_rows(scale: AcdfScale, progress: bool, seed: int = CART_SEED) -> list[d
         rows.append(
             {
                 "method": f"PeriodicCart {get_objective(objective).label}",
+                "merge": _codes_change(result.merge),
+                "lumpability": _codes_change(result.lumpability),
                 "accuracy": 100 * metrics.accuracy,
                 "dde": metrics.dynamics_error,
                 "parsimony": metrics.parsimony,
@@ -306,6 +314,11 @@ def cart_rows(scale: AcdfScale, progress: bool, seed: int = CART_SEED) -> list[d
         if progress:
             print(f"cart {objective}: {rows[-1]}", flush=True)
     return rows
+
+
+def _codes_change(report: MergeReport | LumpabilityReport | None) -> str:
+    """``"before -> after"`` codes of a merge or lumpability step, "-" where it did not run."""
+    return "-" if report is None else f"{report.codes_before} -> {report.codes_after}"
 
 
 def planning_trials(
@@ -389,12 +402,18 @@ def acdf_table(quick: bool, out: Path, progress: bool = True, seed: int = 0) -> 
             f"parsimony on {scale.cart.eval_samples} held-out steps; planning: successes of "
             f"{scale.planning_trials} open-loop plans between random start and goal "
             "positions in the latent MDP counted on the training codes (the paper's "
-            "evaluation). The paper's cart figures are not available offline.",
+            "evaluation). Merge test: the codes before and after the final, inverse-only "
+            "merge test (both objectives); lumpability: before and after ACDF undoes the "
+            "merges whose codes lead to different codes under some action "
+            "(`acstate_wrapper.training.lumpability`). The paper's cart figures are not "
+            "available offline.",
         ],
     )
 
 
 CART_COLUMNS = {
+    "merge": "s",
+    "lumpability": "s",
     "accuracy": ".2f",
     "dde": ".2f",
     "parsimony": ".3f",
@@ -403,6 +422,8 @@ CART_COLUMNS = {
     "minutes": ".1f",
 }
 CART_HEADINGS = {
+    "merge": "merge test: codes",
+    "lumpability": "lumpability: codes",
     "accuracy": "held-out accuracy %",
     "dde": "DDE %",
     "parsimony": "parsimony",

@@ -1,0 +1,210 @@
+"""Lumpability for ACDF: undo the merges that the latent forward model contradicts.
+
+The final merge test (:mod:`acstate_wrapper.training.parsimony`) merges codes the
+multi-step inverse model cannot tell apart. That is AC-State's criterion, and
+Levine, Stone and Zhang (2024) show Ex-BMDPs where it is too weak: on the periodic cart
+AC-State's population loss ties the true 40 positions with a 22-cell partition whose
+latent dynamics are not Markov. ACDF's latent forward model asks more of a partition:
+codes in one block must lead, under each action, to the same blocks. Here that is
+checked on counted transitions after the merge test, and a block whose members
+disagree is split (partition refinement towards the coarsest lumpable partition, as in
+bisimulation), so ACDF keeps only the merges both of its models allow.
+
+The refinement works on the quantizer's merges: each observation's nearest code vector
+(its *raw* code) keeps its vector when merged (``alias``), so a split gives the raw codes
+of a sub-block their own id again. It cannot split a raw code (one vector for two
+states); that is the codebook's capacity, not a merge. Where the merge test leaves a
+state split by temporally correlated exogenous noise, the codes of its predecessor lead
+to different halves and may split again: a cost in parsimony, not in accuracy.
+
+Example:
+    >>> raw_now = np.tile([0, 1, 2, 3], 10)  # a 4-ring, ten laps, one action
+    >>> raw_next = (raw_now + 1) % 4
+    >>> actions = np.zeros(40, dtype=np.int64)
+    >>> blocks = np.array([0, 0, 2, 3])  # raw codes 0 and 1 merged: they lead elsewhere
+    >>> refine_blocks(blocks, raw_now, raw_next, actions, 1).tolist()
+    [0, 1, 2, 3]
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy.stats import chi2
+
+from acstate_wrapper.data import Trajectory
+from acstate_wrapper.nn.model import ACStateModel
+
+MIN_COUNT = 5
+"""Transitions a raw code needs under an action before its next-block distribution under
+that action is compared. Small, because a random policy visits some states rarely (on
+the periodic cart two positions see 12 to 16 transitions per action in 4,000 steps) and
+the significance test below guards against sampling noise."""
+MAX_DISTANCE = 0.5
+"""Total variation distance between two raw codes' next-block distributions (under some
+action) above which they may split: more than half of one's transitions lead elsewhere.
+Codes of one state differ only by observations coded to a wrong neighbour; codes of
+deterministic states that lead to different blocks differ by about 1."""
+SIGNIFICANCE = 1e-3
+"""A split also needs the G-test of the two count vectors to reject equal distributions
+at this level (13 against 114 transitions to different blocks: p below 1e-30)."""
+
+
+@dataclass(frozen=True)
+class LumpabilityReport:
+    """What :func:`split_unlumpable` did: codes used before and after."""
+
+    codes_before: int
+    codes_after: int
+
+
+def refine_blocks(
+    blocks: np.ndarray,
+    raw_now: np.ndarray,
+    raw_next: np.ndarray,
+    actions: np.ndarray,
+    n_actions: int,
+    min_count: int = MIN_COUNT,
+    max_distance: float = MAX_DISTANCE,
+    significance: float = SIGNIFICANCE,
+) -> np.ndarray:
+    """Split ``blocks`` (the block id of each raw code, a raw code of its own block
+    naming it) until, in every block, raw codes with enough evidence lead under each
+    action to the same blocks, given counted transitions ``raw_now -> raw_next``: two
+    codes differ under an action when both have ``min_count`` transitions under it, their
+    next-block distributions are more than ``max_distance`` apart (total variation) and
+    a G-test rejects equal distributions at level ``significance``.
+
+    Within a block, raw codes are grouped greedily, most transitions first: a code joins
+    the first group whose founding code it does not differ from under any action (codes
+    with too few transitions join the first group). The
+    group holding the block's own code keeps the block's id, the others take their
+    founding code's. Rounds repeat until no block splits (a split can make another
+    block's members disagree).
+    """
+    blocks = np.asarray(blocks, dtype=np.int64).copy()
+    raw_now, raw_next = np.asarray(raw_now, np.int64), np.asarray(raw_next, np.int64)
+    actions = np.asarray(actions, np.int64)
+    if not len(raw_now) == len(raw_next) == len(actions):
+        raise ValueError(
+            f"raw_now, raw_next and actions must have one entry per transition, got "
+            f"{len(raw_now)}, {len(raw_next)} and {len(actions)}"
+        )
+    if not len(raw_now):
+        return blocks
+    if max(raw_now.max(), raw_next.max()) >= len(blocks) or actions.max() >= n_actions:
+        raise ValueError("a transition names a raw code or action beyond blocks or n_actions")
+    seen, now = np.unique(raw_now, return_inverse=True)  # only codes with transitions
+    while True:
+        next_blocks, later = np.unique(blocks[raw_next], return_inverse=True)
+        counts = np.zeros((len(seen), n_actions, len(next_blocks)))
+        np.add.at(counts, (now.ravel(), actions, later.ravel()), 1.0)
+        totals = counts.sum(axis=2)
+        refined = blocks.copy()
+        for block in np.unique(blocks[seen]).tolist():
+            members = np.flatnonzero(blocks[seen] == block)
+            if len(members) < 2:
+                continue
+            members = members[np.argsort(-totals[members].sum(axis=1), kind="stable")]
+            founders: list[int] = []
+            group_of: dict[int, int] = {}
+            for member in members.tolist():
+                group = next(
+                    (
+                        f
+                        for f in founders
+                        if not _differ(counts, f, member, min_count, max_distance, significance)
+                    ),
+                    None,
+                )
+                if group is None:
+                    founders.append(member)
+                    group = member
+                group_of[member] = group
+            own = np.flatnonzero(seen[members] == block)
+            kept = group_of[int(members[own[0]])] if len(own) else founders[0]
+            for member, group in group_of.items():
+                refined[seen[member]] = block if group == kept else seen[group]
+        if np.array_equal(refined, blocks):
+            return blocks
+        blocks = refined
+
+
+def _differ(
+    counts: np.ndarray,
+    a: int,
+    b: int,
+    min_count: int,
+    max_distance: float,
+    significance: float,
+) -> bool:
+    """Whether codes ``a`` and ``b`` (rows of ``counts[code, action, next block]``) lead
+    to different blocks under some action (see :func:`refine_blocks`)."""
+    for action in range(counts.shape[1]):
+        pair = counts[[a, b], action]
+        totals = pair.sum(axis=1)
+        if totals.min() < min_count:
+            continue
+        p = pair / totals[:, None]
+        if 0.5 * np.abs(p[0] - p[1]).sum() <= max_distance:
+            continue
+        pair = pair[:, pair.sum(axis=0) > 0]
+        expected = np.outer(totals, pair.sum(axis=0)) / totals.sum()
+        observed = pair > 0
+        g = 2.0 * (pair[observed] * np.log(pair[observed] / expected[observed])).sum()
+        if chi2.sf(g, pair.shape[1] - 1) < significance:
+            return True
+    return False
+
+
+@torch.no_grad()
+def raw_codes(model: ACStateModel, observations: np.ndarray) -> np.ndarray:
+    """Each observation's nearest code vector, before merges (``alias``)."""
+    quantizer = model.quantizer
+    alias = quantizer.alias.clone()
+    quantizer.alias.copy_(torch.arange(quantizer.n_codes, device=alias.device))
+    try:
+        return model.encode(observations)
+    finally:
+        quantizer.alias.copy_(alias)
+
+
+def split_unlumpable(
+    model: ACStateModel,
+    parts: list[Trajectory],
+    min_count: int = MIN_COUNT,
+    max_distance: float = MAX_DISTANCE,
+    significance: float = SIGNIFICANCE,
+) -> LumpabilityReport:
+    """Undo the merges of ``model``'s codebook whose members lead elsewhere under some
+    action on the transitions of ``parts`` (see :func:`refine_blocks`); return the
+    codes used on ``parts`` before and after. A codebook without merges (finite scalar
+    quantization, or one not started) is left as it is."""
+    quantizer = model.quantizer
+    codes = [model.encode(part.observations) for part in parts]
+    before = len(np.unique(np.concatenate(codes)))
+    if not hasattr(quantizer, "alias") or not bool(quantizer.initialised):
+        return LumpabilityReport(before, before)
+    raw = [raw_codes(model, part.observations) for part in parts]
+    now, later, actions = [], [], []
+    for part, part_raw in zip(parts, raw, strict=True):
+        steps = np.flatnonzero(part.horizon >= 1)
+        now.append(part_raw[steps])
+        later.append(part_raw[steps + 1])
+        actions.append(part.actions[steps])
+    alias = quantizer.alias.cpu().numpy()
+    refined = refine_blocks(
+        alias,
+        np.concatenate(now),
+        np.concatenate(later),
+        np.concatenate(actions),
+        model.config.n_actions,
+        min_count,
+        max_distance,
+        significance,
+    )
+    quantizer.alias.copy_(torch.from_numpy(refined).to(quantizer.alias.device))
+    after = len(np.unique(np.concatenate([model.encode(part.observations) for part in parts])))
+    return LumpabilityReport(before, after)
