@@ -207,6 +207,23 @@ def atomic_folder(target: str | os.PathLike[str], owned: Sequence[str] = ("*",))
             shutil.rmtree(staged, ignore_errors=True)
 
 
+def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
+    """Write one file so that a reader sees the old text or the new, never a part: the
+    text goes to a temporary sibling, flushed, then renamed over ``path``."""
+    path = Path(path)
+    handle, staged = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(handle, "w", encoding="utf-8") as stream:
+            stream.write(text)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.chmod(staged, 0o666 & ~_umask())
+        os.replace(staged, path)
+    finally:
+        if os.path.exists(staged):
+            os.unlink(staged)
+
+
 def _umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)

@@ -396,7 +396,7 @@ def run_generality(
     """
     config = config or GeneralityConfig()
     out = Path(config.out)
-    rows = read_rows(out / "bench_generality.json")
+    rows: dict[str, dict[str, Any]] = {}
     for name in config.only or list(CASES):
         case = CASES[name]
         samples = config.samples or case.samples
@@ -409,6 +409,9 @@ def run_generality(
             )
             rows[name] = case_row(case, samples, per_seed, config.command(name))
         rows[name]["wall_minutes"] = (time.perf_counter() - start) / 60
-        table = generality_table([rows[n] for n in CASES if n in rows])
-        table.write(out)  # after every case: an interrupted run keeps the finished rows
-    return generality_table([rows[n] for n in CASES if n in rows])
+        # after every case, over the rows on disk now (an interrupted run keeps its
+        # finished rows; runs of other cases side by side keep theirs)
+        merged = {**read_rows(out / "bench_generality.json"), **rows}
+        generality_table([merged[n] for n in CASES if n in merged]).write(out)
+    merged = {**read_rows(out / "bench_generality.json"), **rows}
+    return generality_table([merged[n] for n in CASES if n in merged])

@@ -16,6 +16,7 @@ from acstate_wrapper.data import Trajectory
 from acstate_wrapper.jobs.discover import score
 from acstate_wrapper.jobs.seeds import DIRECTIONS, Better, aggregate_rows, spread_cell
 from acstate_wrapper.metrics import DiscoveryMetrics
+from acstate_wrapper.run_folder import write_text_atomic
 from acstate_wrapper.training.trainer import TrainConfig, TrainResult, train
 
 
@@ -91,8 +92,8 @@ class TableResult:
         """``bench_<name>.md`` and ``bench_<name>.json`` under ``out``."""
         out.mkdir(parents=True, exist_ok=True)
         md, js = out / f"bench_{self.name}.md", out / f"bench_{self.name}.json"
-        md.write_text(self.markdown())
-        js.write_text(json.dumps(asdict(self), indent=2))
+        write_text_atomic(md, self.markdown())  # tables of other runs may read these
+        write_text_atomic(js, json.dumps(asdict(self), indent=2))
         return md, js
 
 
