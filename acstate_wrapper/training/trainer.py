@@ -239,6 +239,12 @@ class TrainResult:
 SETTLED_VALIDATIONS = 2
 """Validations without a fall of ``warmup_tolerance`` in the held-out loss before the
 final merge test runs (see :mod:`acstate_wrapper.training.parsimony`)."""
+MERGE_AFTER_VALIDATIONS = 10
+"""Validations while quantizing after which the final merge test runs even if the held-out
+loss still falls slowly: a head trained that long tells states apart (the default house,
+20,000 samples, still gained at step 3,000 after 20 validations, and without the merge
+test kept 102 codes, one per viewpoint and elevation); a short refit does not (a
+17-cell corridor refit for 150 steps merged 3 cells)."""
 CODEBOOK_SAMPLE = 16_384
 """Training steps (evenly spaced) whose features start the codebook."""
 MAX_CODES = 4096
@@ -454,10 +460,8 @@ class Trainer:
         config = self.config
         if not (config.merge_codes and self._trains_inverse and self.quantizing):
             return None
-        if not self.settled.plateaued:
-            # the head was still learning when training ended: too little to tell codes
-            # apart by (a 17-cell corridor refit for 150 steps merged 3 cells)
-            return None
+        if not self.settled.plateaued and len(self.history) < MERGE_AFTER_VALIDATIONS:
+            return None  # the head was still learning: see MERGE_AFTER_VALIDATIONS
         return merge_indistinguishable(
             self.model,
             self.val_part,

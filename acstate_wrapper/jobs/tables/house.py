@@ -86,9 +86,9 @@ def house_table(
         notes=[
             f"`{HOUSE_ENV_ID}` with `{json.dumps(HOUSE_KWARGS)}` "
             f"({env.unwrapped.num_endo_states} viewpoints, {n_elevations} camera elevations "
-            f"redrawn every step), {scale.samples} random-policy samples, seed {seed}, "
-            f"at most {scale.steps} gradient steps per method; metrics on a fresh held-out "
-            f"trajectory of {scale.eval_samples} steps.",
+            f"redrawn every step), {scale.samples} random-policy samples, seed {seed} "
+            f"{scale.budget()}; metrics on a fresh held-out trajectory of "
+            f"{scale.eval_samples} steps.",
             "Every method trains with the default configuration (the same encoder, "
             "bottleneck and codebook rule); only the objective differs. Viewpoint accuracy maps "
             "each code to its most frequent viewpoint on the training run; the elevation "
