@@ -12,6 +12,7 @@ from acstate_wrapper.checkpoint import load_model, save_model
 from acstate_wrapper.data import Trajectory
 from acstate_wrapper.metrics import code_to_endo, endo_state_accuracy, state_parsimony
 from acstate_wrapper.nn.bottleneck import BottleneckConfig, VectorQuantizer
+from acstate_wrapper.training import parsimony
 from acstate_wrapper.training.evaluation import Plateau
 from acstate_wrapper.training.parsimony import (
     MERGE_TOLERANCE,
@@ -20,6 +21,7 @@ from acstate_wrapper.training.parsimony import (
     _triples,
     all_pairs,
     choose_merges,
+    merge_indistinguishable,
 )
 from acstate_wrapper.training.trainer import TrainConfig, train
 
@@ -179,3 +181,21 @@ def test_shared_contexts_are_counted_on_the_triples() -> None:
     assert rises.overlap[0] > 0.9 and rises.overlap[1] == 0.0
     assert abs(rises.shared[0]) < 0.05 and rises.shared[1] == math.inf
     assert rises.overall[1] > 0.9  # a head that cannot guess: all the information is lost
+
+
+def test_merges_that_cost_too_much_together_are_undone(six_states, monkeypatch) -> None:
+    """The bound on all rounds together: a round that passes it is undone whole (the
+    codes and the quantizer's aliases as before it), and merging stops."""
+    split = train(six_states, line_config(64, merge_codes=False, steps=1500), progress=False)
+    training, held_out = six_states.split(0.2, 1)
+    state = {key: value.clone() for key, value in split.model.state_dict().items()}
+    merged = merge_indistinguishable(split.model, held_out, 4, 2, training=training)
+    assert merged.rounds > 0 and merged.codes_after < merged.codes_before  # merges pass
+    split.model.load_state_dict(state)
+    codes = split.model.encode(six_states.observations)
+    monkeypatch.setattr(parsimony, "CUMULATIVE_TOLERANCE", -1.0)  # any round costs too much
+    undone = merge_indistinguishable(split.model, held_out, 4, 2, training=training)
+    assert undone.rounds == 0 and undone.codes_after == undone.codes_before
+    np.testing.assert_array_equal(split.model.encode(six_states.observations), codes)
+    alias = split.model.quantizer.alias
+    assert torch.equal(alias, torch.arange(len(alias)))
