@@ -130,25 +130,21 @@ def test_warm_up_plateau() -> None:
     assert not plateau.plateaued
 
 
-def test_merge_rule_needs_shared_contexts_for_its_wide_tolerance() -> None:
+def test_merge_rule_needs_shared_contexts() -> None:
     """A code seen in the contexts of another, where the head cannot tell them apart,
-    merges into it one way at the wide tolerance; without shared contexts the same rise
-    is not evidence (two distant states of a maze), and the narrow rule needs both ways."""
+    merges into it (one way: the merge reports it as the other); without shared
+    contexts no rise, however small, is evidence (two distant states of a maze)."""
     alike = MergeTest(overall=0.2, shared=0.1, overlap=0.5)
-    unshared = MergeTest(overall=0.2, shared=0.1, overlap=0.0)
+    unshared = MergeTest(overall=0.0, shared=math.inf, overlap=0.0)
     differs_there = MergeTest(overall=0.1, shared=0.4, overlap=0.5)
-    assert choose_merges({(1, 0): alike}, MERGE_TOLERANCE, both_ways=True) == [(1, 0)]
-    assert choose_merges({(1, 0): unshared, (0, 1): unshared}, MERGE_TOLERANCE, True) == []
-    assert choose_merges({(1, 0): differs_there}, MERGE_TOLERANCE, both_ways=True) == []
-    narrow = MergeTest(overall=0.03, shared=math.inf, overlap=0.0)
-    assert choose_merges({(1, 0): narrow}, MERGE_TOLERANCE, both_ways=True) == []
-    back = MergeTest(overall=0.04, shared=math.inf, overlap=0.0)
-    pair = choose_merges({(1, 0): narrow, (0, 1): back}, MERGE_TOLERANCE, True)
-    assert pair in ([(1, 0)], [(0, 1)])  # either way round: both pass
-    assert choose_merges({(1, 0): narrow}, MERGE_TOLERANCE, both_ways=False) == [(1, 0)]
+    differs_elsewhere = MergeTest(overall=0.4, shared=0.1, overlap=0.5)
+    assert choose_merges({(1, 0): alike}, MERGE_TOLERANCE) == [(1, 0)]
+    assert choose_merges({(1, 0): unshared, (0, 1): unshared}, MERGE_TOLERANCE) == []
+    assert choose_merges({(1, 0): differs_there}, MERGE_TOLERANCE) == []
+    assert choose_merges({(1, 0): differs_elsewhere}, MERGE_TOLERANCE) == []
     # each code in one merge a round, the smallest rise first
     two = {(2, 0): alike, (1, 0): MergeTest(0.1, 0.0, 0.5)}
-    assert choose_merges(two, MERGE_TOLERANCE, both_ways=True) == [(1, 0)]
+    assert choose_merges(two, MERGE_TOLERANCE) == [(1, 0)]
 
 
 def test_shared_contexts_are_counted_on_the_triples() -> None:

@@ -11,11 +11,12 @@ rather than a KL weight or a codebook size chosen per environment.
 The test runs on the held-out codes alone: pairs ``(c_t, c_{t+k}, k)`` with their
 actions are grouped into distinct triples with action counts, and the inverse head is
 evaluated on the triples a merge would change. Evidence that two codes are one state is
-positive, not only the absence of a difference: codes seen in the same contexts (the
-same partner code at the same short horizon) whose predictions agree there merge at a
-wide tolerance; the head's guesses for contexts one code was never seen in count only at
-a narrow one (two distant states of a maze share no context, and the multi-step inverse
-loss cannot tell them apart within a short horizon). Candidates for each code are its
+positive, not only the absence of a difference: two codes merge only when they are seen
+in the same contexts (the same partner code at the same short horizon) and the head's
+predictions agree there and overall. Two distant states of a maze share no context, and
+the head, never asked to tell them apart, may predict alike for both (ResetMaze: distinct
+states 20 steps apart at rises of 0.000 both ways): that absence of a difference is no
+evidence. Candidates for each code are its
 nearest codes *as the inverse head sees them* (its first layer is linear in the code
 vectors, so the head's view of a code is that layer's response to it).
 """
@@ -33,17 +34,16 @@ import torch.nn.functional as F
 from acstate_wrapper.data import Trajectory, eligible_steps
 from acstate_wrapper.nn.model import ACStateModel
 
-MERGE_TOLERANCE = 0.05
-"""The largest rise of the held-out inverse loss, per pair whose code changes, at which
-two codes count as one, as a fraction of the action information those pairs carry
-(chance ``log(n_actions)`` minus their loss at short horizons), in both directions.
-Relative, because a head that has learned little tells even different states apart by
-little (short training runs, rarely seen states). Measured on held-out merges of saved
-models (merge test off in training): NineMaze grid seeds 0, 1 and 3 keep their 36
-states apart at 0.05 (seed 1 merges one pair at 0.12); the arm's 128 codes merge to 21
-for 9 states (17 at 0.12), the small house's 27 to 24 for 9 viewpoints, so the merge
-test is safe but leaves most exogenous splits (parsimony below 0.9 there): those merge
-under the shared-context rule (:data:`SHARED_TOLERANCE`)."""
+MERGE_TOLERANCE = 0.4
+"""The largest rise of the held-out inverse loss, per pair, at which a code merges into a
+code it shares contexts with (see :data:`MIN_OVERLAP`), both on the shared contexts and
+over every pair it touches, as a fraction of the action information those pairs carry
+(chance ``log(n_actions)`` minus their loss at short horizons). Relative, because a head
+that has learned little tells even different states apart by little (short training
+runs, rarely seen states). Measured on saved models (merge test off in training), the
+larger of the two rises: exogenous splits of one arm state -0.5 to 0.2 (a few to 0.8),
+of one small-house viewpoint up to 0.34; distinct states that share contexts at least
+0.8 (arm: 0.89, NineMaze: 0.91, small house: 1.0), so 0.4 sits between the two."""
 MIN_EVIDENCE = 32
 """Short-horizon pairs a code must touch for a merge test on a part. With little
 evidence a code can seem to merge with anything: NineMaze, a one-step code of one state
@@ -53,21 +53,14 @@ none at 128. Codes with less held-out evidence are tested on the training part, 
 their state has four times the steps."""
 CANDIDATES = 8
 """Codes tested as merge targets of each code: its nearest as the inverse head sees them."""
-SHARED_TOLERANCE = 0.25
-"""The largest rise, as a fraction of the action information, on the contexts two
-codes share (the same partner code at the same short horizon, both seen held out) at
-which they count as one when they share at least :data:`MIN_OVERLAP` of their contexts.
-On shared contexts the test compares like with like, so the tolerance can be wider than
-:data:`MERGE_TOLERANCE`, which also weighs the head's guesses for contexts only one
-code was seen in. Measured on saved models: exogenous splits of one arm state rise by
--0.5 to 0.2 (a few to 0.8), distinct arm states by at least 0.8 one way and 1.1 the
-other; NineMaze distinct states that share contexts by at least 0.59 (both ways 0.67)."""
 MIN_OVERLAP = 0.1
-"""The least fraction of their short pairs two codes must share for the shared-context
-test: positive evidence that they are seen in the same situations. Distant states of one
-maze share none (NineMaze: 0.00 for every distinct pair whose overall rise is below 0.3),
-so the head's guesses about them are never taken as evidence that they are one state;
-exogenous splits of an arm state share 0.13-0.36 before any merge, 0.4-0.9 after."""
+"""The least fraction of its short pairs a code must share with another (the same partner
+at the same horizon, seen held out with both) to merge into it: positive evidence that
+the two are seen in the same situations. Distant states of one maze share none
+(NineMaze: 0.00 for every distinct pair whose overall rise is below 0.3; ResetMaze: at
+most 0.02 for those below 0.01), so the head's guesses about them are never taken as
+evidence that they are one state; exogenous splits of an arm state share 0.13-0.36
+before any merge, 0.4-0.9 after."""
 CUMULATIVE_TOLERANCE = 0.01
 """The largest rise of a part's whole inverse loss (every pair, every horizon) that the
 merges of all rounds may cause together, as a fraction of the action information the
@@ -252,14 +245,11 @@ def _merge_round(
 ) -> list[tuple[int, int]]:
     """The merges of one round: each code at most once, smallest rise first.
 
-    ``a`` merges into ``b`` (reports as ``b``) when the two are *alike*: they share at
-    least :data:`MIN_OVERLAP` of their short contexts, and reporting ``a`` as ``b``
-    raises the loss by at most :data:`SHARED_TOLERANCE` both on those contexts and over
-    every pair. Codes without that positive evidence merge only at the narrow
-    ``tolerance``, both ways: one way alone is fooled by a head whose predictions for
-    one code do not carry over to held-out data (NineMaze grid, seeds 1-3: distinct
-    states that share no context at -0.08 to 0.03 one way). With ``movable``, only
-    those codes merge, into codes that stay, tested one way."""
+    ``a`` merges into ``b`` (reports as ``b``) when they share at least
+    :data:`MIN_OVERLAP` of ``a``'s short contexts and reporting ``a`` as ``b`` raises
+    the loss by at most ``tolerance`` both on those contexts and over every pair ``a``
+    touches (one way: after the merge the head sees ``b``'s vector for both). With
+    ``movable``, only those codes are tested."""
     evidence = _evidence(triples)
     present = np.array(sorted(code for code, n in evidence.items() if n >= MIN_EVIDENCE))
     if len(present) < 2:
@@ -277,31 +267,25 @@ def _merge_round(
                 float(rises.shared[index]),
                 float(rises.overlap[index]),
             )
-    return choose_merges(tests, tolerance, both_ways=movable is None)
+    return choose_merges(tests, tolerance)
 
 
 def choose_merges(
-    tests: dict[tuple[int, int], MergeTest], tolerance: float, both_ways: bool
+    tests: dict[tuple[int, int], MergeTest], tolerance: float
 ) -> list[tuple[int, int]]:
-    """The merges ``(code, into)`` that the tests allow, each code in at most one,
-    smallest rise first. ``tests[(a, b)]`` is reporting ``a`` as ``b`` (see
-    :func:`_merge_round` for the rule). ``both_ways=False`` tests the narrow rule one way.
+    """The merges ``(code, into)`` that the tests allow (see :func:`_merge_round`), each
+    code in at most one, smallest rise first; ``tests[(a, b)]`` is reporting ``a`` as ``b``.
 
     Example:
-        >>> alike, unshared = MergeTest(0.2, 0.1, 0.5), MergeTest(0.2, 0.1, 0.0)
-        >>> choose_merges({(1, 0): alike, (3, 2): unshared}, 0.05, both_ways=True)
+        >>> alike, unshared = MergeTest(0.2, 0.1, 0.5), MergeTest(0.0, 0.0, 0.0)
+        >>> choose_merges({(1, 0): alike, (3, 2): unshared}, MERGE_TOLERANCE)
         [(1, 0)]
     """
-    proposals = []
-    for (code, into), (overall, shared, overlap) in tests.items():
-        # alike: seen in the same contexts, and the head cannot tell them apart on those
-        # or on any others; ``code`` then reports as ``into`` (one way is what a merge does)
-        alike = overlap >= MIN_OVERLAP and max(overall, shared) <= SHARED_TOLERANCE
-        if both_ways and not alike:  # else both ways, at the narrow tolerance
-            back = tests.get((into, code))
-            overall = max(overall, math.inf if back is None else back.overall)
-        if alike or overall <= tolerance:
-            proposals.append((overall, code, into))
+    proposals = [
+        (max(test.overall, test.shared), code, into)
+        for (code, into), test in tests.items()
+        if test.overlap >= MIN_OVERLAP and max(test.overall, test.shared) <= tolerance
+    ]
     merges, involved = [], set()
     for _, code, into in sorted(proposals):
         if code not in involved and into not in involved:
@@ -358,13 +342,12 @@ def merge_indistinguishable(
     tolerance: float = MERGE_TOLERANCE,
     training: Trajectory | None = None,
 ) -> MergeReport:
-    """Merge, round after round, codes whose merge raises the inverse loss of
-    ``held_out``, per pair they touch, by at most ``tolerance`` times the action
-    information of those pairs (chance minus their loss; see :data:`MERGE_TOLERANCE`),
-    both at horizons up to ``short_k`` and up to ``max_k``, or by at most
-    :data:`SHARED_TOLERANCE` for codes seen in the same contexts (see
-    :func:`_merge_round`), while all merges together raise the part's whole loss by at
-    most :data:`CUMULATIVE_TOLERANCE` of its information; return what changed (codes on
+    """Merge, round after round, codes seen in the same contexts whose merge raises the
+    inverse loss of ``held_out``, per pair, by at most ``tolerance`` times the action
+    information of those pairs (chance minus their loss; see :data:`MERGE_TOLERANCE`
+    and :func:`_merge_round`), at horizons up to ``short_k`` and up to ``max_k``, while
+    all merges together raise the part's whole loss by at most
+    :data:`CUMULATIVE_TOLERANCE` of its information; return what changed (codes on
     both parts).
 
     Codes that ``held_out`` shows too little (fewer than :data:`MIN_EVIDENCE` pairs:

@@ -114,9 +114,9 @@ class TrainConfig:
             doubles while it costs more (capacity follows the data).
         grow_codebook: let the codebook grow so (False: exactly ``bottleneck.n_codes``,
             as in experiments that give a model fewer codes than states on purpose).
-        parsimony_tolerance: after training, two codes merge when reporting one for
-            the other raises the held-out inverse loss by less than this fraction of
-            ``log(n_actions)`` per pair they touch (see
+        parsimony_tolerance: after training, a code merges into one it shares contexts
+            with when reporting it as that code raises the held-out inverse loss by at
+            most this fraction of the touched pairs' action information (see
             :mod:`acstate_wrapper.training.parsimony`).
         merge_codes: run that final merge test (objectives with an inverse model).
         restart_until: fraction of ``steps`` during which dead codes are restarted on
