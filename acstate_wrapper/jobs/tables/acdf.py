@@ -166,12 +166,15 @@ CART_SEED = 0
 CART_TRAIN = TrainConfig(max_k=10, bottleneck=BottleneckConfig(n_codes=64))
 """The trainer's defaults (the encoder frozen once quantising), K=10, 64 codes, the same
 for both objectives. Both keep the 40 positions apart until training ends (5,000
-samples, seed 0); then the final merge test, which asks the inverse head only, merges
-them to 8 codes (25% accuracy) for both, and ACDF's lumpability step
-(:mod:`acstate_wrapper.training.lumpability`) undoes the merges its forward statistics
-contradict. With the encoder training on (``finetune_lr=1``, as in the authors' code)
-both objectives merged true positions before the merge test (KL 0: 8 and 9 codes, 28%
-and 35% accuracy; KL 0.01 and 0.002 gave AC-State 4 and 8 codes on 3,000 samples)."""
+samples, seed 0), and the final merge test, which merges only codes seen in the same
+contexts, keeps them (it merged them to 8 codes, 25% accuracy, while it took the absence
+of a difference for sameness); ACDF's lumpability step
+(:mod:`acstate_wrapper.training.lumpability`) would undo merges its forward statistics
+contradict. So the neural AC-State does not fail here although its population loss ties
+the truth with 22 cells (the greedy exact row): the encoder's inductive bias gives the
+40 positions, and nothing merges them. With the encoder training on (``finetune_lr=1``,
+as in the authors' code) both objectives merged true positions before the merge test
+(KL 0: 8 and 9 codes, 28% and 35% accuracy)."""
 
 
 def chain_of(env: gym.Env, flip_prob: float) -> TabularChain:
