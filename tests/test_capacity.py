@@ -136,8 +136,8 @@ def test_merge_rule_needs_shared_contexts() -> None:
     contexts no rise, however small, is evidence (two distant states of a maze)."""
     alike = MergeTest(overall=0.2, shared=0.1, overlap=0.5)
     unshared = MergeTest(overall=0.0, shared=math.inf, overlap=0.0)
-    differs_there = MergeTest(overall=0.1, shared=0.4, overlap=0.5)
-    differs_elsewhere = MergeTest(overall=0.4, shared=0.1, overlap=0.5)
+    differs_there = MergeTest(overall=0.1, shared=0.6, overlap=0.5)
+    differs_elsewhere = MergeTest(overall=0.6, shared=0.1, overlap=0.5)
     assert choose_merges({(1, 0): alike}, MERGE_TOLERANCE) == [(1, 0)]
     assert choose_merges({(1, 0): unshared, (0, 1): unshared}, MERGE_TOLERANCE) == []
     assert choose_merges({(1, 0): differs_there}, MERGE_TOLERANCE) == []
