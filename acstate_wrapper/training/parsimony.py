@@ -66,13 +66,12 @@ CUMULATIVE_TOLERANCE = 0.01
 merges of all rounds may cause together, as a fraction of the action information the
 part's pairs carried before any merge; the round that passes it is undone and merging
 stops. Each merge is tested against the loss as it stands, so many small rises could
-otherwise add up to a large loss. Measured on saved models (merge test off in training):
-the periodic cart, where actions matter only at junctions, went from 40 codes to 9 in
+otherwise add up to a large loss. Measured on saved models (merge test off in training)
+with an earlier rule that also merged codes without shared contexts: the periodic cart,
+where actions matter only at junctions, went from 40 codes to 9 in
 three rounds (the third at +0.044) and stops at 14 (-0.009), still coarser than the 22
 cells AC-State's population loss allows; the arm's merges (128 to 12 codes) and the small
 house's (27 to 9) lower the held-out loss (-0.05, -0.12)."""
-MAX_K_KEY = 4096
-"""Horizons are below this in triple keys."""
 MAX_PAIRS = 200_000
 """Held-out pairs used at most (evenly spaced): enough for every code, bounded in memory."""
 
@@ -96,11 +95,12 @@ class _Triples:
     counts: np.ndarray  # [T, n_actions]
     short: np.ndarray  # bool[T]: k <= short_k
     n_codes: int
+    k_span: int  # horizons are below this
     keys: np.ndarray  # sorted int64[T]: :meth:`key` of each triple
 
     def key(self, now: np.ndarray, later: np.ndarray, k: np.ndarray) -> np.ndarray:
         """One integer per ``(now, later, k)``, the same for the same triple."""
-        return (now.astype(np.int64) * (self.n_codes + 1) + later) * (MAX_K_KEY + 1) + k
+        return (now.astype(np.int64) * (self.n_codes + 1) + later) * self.k_span + k
 
 
 def all_pairs(part: Trajectory, max_k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -120,12 +120,13 @@ def _triples(
     codes: np.ndarray, part: Trajectory, t: np.ndarray, k: np.ndarray, short_k: int, n: int
 ) -> _Triples:
     now, later = codes[t], codes[t + k]
-    key = (now.astype(np.int64) * (n + 1) + later) * (MAX_K_KEY + 1) + k
+    k_span = int(k.max()) + 1
+    key = (now.astype(np.int64) * (n + 1) + later) * k_span + k
     unique, first, inverse = np.unique(key, return_index=True, return_inverse=True)
     counts = np.zeros((len(unique), part.n_actions), dtype=np.float64)
     np.add.at(counts, (inverse.ravel(), part.actions[t]), 1.0)
     kept_k = k[first]
-    return _Triples(now[first], later[first], kept_k, counts, kept_k <= short_k, n, unique)
+    return _Triples(now[first], later[first], kept_k, counts, kept_k <= short_k, n, k_span, unique)
 
 
 class _InverseScorer:
