@@ -9,7 +9,9 @@ the frames show it, the frame cache, and the noise's independence from the actio
 
 from __future__ import annotations
 
+import runpy
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -221,3 +223,14 @@ def test_discover_runs_and_scores_on_a_suite_env(tmp_path):
     )
     assert 0.0 <= report.metrics.accuracy <= 1.0 and report.metrics.states_explored > 1
     assert (tmp_path / "metrics.json").exists() and (tmp_path / "cooccurrence.png").exists()
+
+
+def test_opaque_sprites_hide_the_agent_in_some_frames():
+    """What ``benchmarks/overlay_occlusion.py`` measures: with opaque sprites some frames
+    show none of the agent (outside the Ex-BMDP model; the suite's are translucent)."""
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "overlay_occlusion.py"
+    visible_fractions = runpy.run_path(str(path))["visible_fractions"]
+    visible = visible_fractions("ExoEnvs/CliffWalkingOverlay-v0", 1000)
+    assert len(visible) == 1000 and visible.min() >= 0.0 and visible.max() <= 1.0
+    assert 0.0 < np.mean(visible == 0) < 0.2
+    assert np.mean(visible == 1) > 0.5  # mostly the agent is in plain view
