@@ -174,9 +174,10 @@ def test_shared_contexts_are_counted_on_the_triples() -> None:
     scorer = Counted()
     base = scorer.nll(triples.now, triples.later, triples.k, triples.counts)
     rises = _rises(scorer, triples, base, 6, np.array([0, 3]))
-    assert rises.overlap[0] > 0.9 and rises.overlap[1] == 0.0
-    assert abs(rises.shared[0]) < 0.05 and rises.shared[1] == math.inf
-    assert rises.overall[1] > 0.9  # a head that cannot guess: all the information is lost
+    same, other = rises
+    assert same.overlap > 0.9 and other.overlap == 0.0
+    assert abs(same.shared) < 0.05 and other.shared == math.inf
+    assert other.overall > 0.9  # a head that cannot guess: all the information is lost
 
 
 def test_merges_that_cost_too_much_together_are_undone(six_states, monkeypatch) -> None:

@@ -178,34 +178,23 @@ def _evidence(triples: _Triples) -> dict[int, float]:
 
 
 class MergeTest(NamedTuple):
-    """One way of one candidate merge, reporting a code as another: the loss rise over
-    every pair, the rise on the contexts both share, and the fraction of contexts shared
-    (rises relative to the action information, see :class:`_Rises`)."""
+    """One way of one candidate merge, reporting a code as another.
+
+    ``overall``: the loss rise per touched pair over every pair (short and all horizons,
+    the larger); ``shared``: the rise per pair over the short pairs whose substituted
+    triple was seen too (the contexts both codes share; inf if none); ``overlap``: the
+    fraction of the short pairs so shared. Rises are relative to the action information
+    of the touched short pairs (chance minus their loss, per pair)."""
 
     overall: float
     shared: float
     overlap: float
 
 
-@dataclass(frozen=True)
-class _Rises:
-    """What reporting one code as each of some candidates does to the held-out loss.
-
-    ``overall``: the rise per touched pair over every pair (short and all horizons, the
-    larger); ``shared``: the rise per pair over the short pairs whose substituted triple
-    was seen too (the contexts both codes share); ``overlap``: the fraction of the short
-    pairs so shared. Rises are relative to the action information of the touched short
-    pairs (chance minus their loss, per pair)."""
-
-    overall: np.ndarray
-    shared: np.ndarray
-    overlap: np.ndarray
-
-
 def _rises(
     scorer: _InverseScorer, triples: _Triples, base: np.ndarray, code: int, into: np.ndarray
-) -> _Rises:
-    """The :class:`_Rises` of reporting ``code`` as each code of ``into``."""
+) -> list[MergeTest]:
+    """The :class:`MergeTest` of reporting ``code`` as each code of ``into``."""
     touched = np.flatnonzero((triples.now == code) | (triples.later == code))
     n_into = len(into)
     now = np.repeat(triples.now[None, touched], n_into, 0)
@@ -230,11 +219,10 @@ def _rises(
     shared = seen & outside & short[None]
     n_shared = (shared * pairs[None]).sum(axis=1)
     rise_shared = np.where(shared, rise, 0.0).sum(axis=1) / np.maximum(n_shared, 1.0)
-    return _Rises(
-        overall=np.maximum(rise_short, rise_all) / information,
-        shared=np.where(n_shared > 0, rise_shared / information, np.inf),
-        overlap=n_shared / np.maximum((outside * short[None] * pairs[None]).sum(axis=1), 1.0),
-    )
+    overall = np.maximum(rise_short, rise_all) / information
+    shared_rise = np.where(n_shared > 0, rise_shared / information, np.inf)
+    overlap = n_shared / np.maximum((outside * short[None] * pairs[None]).sum(axis=1), 1.0)
+    return [MergeTest(*map(float, row)) for row in zip(overall, shared_rise, overlap, strict=True)]
 
 
 def _merge_round(
@@ -262,12 +250,7 @@ def _merge_round(
             continue
         into = neighbours[code]
         rises = _rises(scorer, triples, base, code, into)
-        for index, b in enumerate(into.tolist()):
-            tests[(code, b)] = MergeTest(
-                float(rises.overall[index]),
-                float(rises.shared[index]),
-                float(rises.overlap[index]),
-            )
+        tests.update({(code, b): test for b, test in zip(into.tolist(), rises, strict=True)})
     return choose_merges(tests, tolerance)
 
 
@@ -318,7 +301,7 @@ def _merge_part(
     allowed = CUMULATIVE_TOLERANCE * max(0.0, information)
     rounds = 0
     while merges := _merge_round(scorer, triples, base, tolerance, movable):
-        alias_before = quantizer.alias.clone()
+        alias_before, triples_before = quantizer.alias.clone(), triples
         codes_before = [part_codes.copy() for part_codes in codes]
         for code, into in merges:
             quantizer.merge(code, into)
@@ -329,7 +312,7 @@ def _merge_part(
         if base.sum() - start > allowed:  # the rounds so far lost too much together
             quantizer.alias.copy_(alias_before)
             codes[:] = codes_before
-            triples = _triples(codes[index], part, t, k, short_k, scorer.model.n_codes)
+            triples = triples_before
             break
         rounds += 1
     return rounds, triples
