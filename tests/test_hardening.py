@@ -101,7 +101,9 @@ def test_code_memo_shared_by_threads():
     model = untrained_model(env)
     memo = CodeMemo(model, max_bytes=2000)  # clears often: the race on main
     observations = random_observations(env, 400)
-    expected = model.encode(observations)
+    # one row at a time, as the threads ask: a random encoder's codebook has near-equal
+    # vectors, whose nearest one can differ in the last float digit between batch sizes
+    expected = np.array([model.encode(observations[i : i + 1])[0] for i in range(400)])
     errors: list[BaseException] = []
 
     def work(offset: int) -> None:

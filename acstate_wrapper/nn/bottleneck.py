@@ -18,6 +18,8 @@ import torch
 from torch import nn
 
 QUANTIZERS = ("vq", "fsq")
+EXACT_DISTANCES = "donot_use_mm_for_euclid_dist"
+"""``torch.cdist``'s mode that gives the same distance for a row whatever its batch."""
 
 
 @dataclass(frozen=True)
@@ -116,8 +118,15 @@ class VectorQuantizer(nn.Module):
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def nearest(self, z: torch.Tensor) -> torch.Tensor:
-        """Index of the nearest code vector for each row of ``z`` (before aliasing)."""
-        return torch.cdist(z, self.codebook).argmin(dim=1)
+        """Index of the nearest code vector for each row of ``z`` (before aliasing).
+
+        Distances are computed directly, not by torch's matrix-product shortcut
+        (``|z|^2 + |c|^2 - 2 z.c``), which cdist takes for batches over 25 rows: that
+        shortcut loses the digits that break near-ties, so one observation's code depended
+        on the batch it came in (41 of 400 NineMaze frames differed between one-row and
+        400-row calls on a random encoder). Direct distances cost 1.3x at 128 codes.
+        """
+        return torch.cdist(z, self.codebook, compute_mode=EXACT_DISTANCES).argmin(dim=1)
 
     def assign(self, z: torch.Tensor) -> torch.Tensor:
         """Code id for each row of ``z``: its nearest vector's, after merges."""

@@ -61,7 +61,7 @@ the two are seen in the same situations. Distant states of one maze share none
 most 0.02 for those below 0.01), so the head's guesses about them are never taken as
 evidence that they are one state; exogenous splits of an arm state share 0.13-0.36
 before any merge, 0.4-0.9 after."""
-CUMULATIVE_TOLERANCE = 0.01
+CUMULATIVE_TOLERANCE = 0.03
 """The largest rise of a part's whole inverse loss (every pair, every horizon) that the
 merges of all rounds may cause together, as a fraction of the action information the
 part's pairs carried before any merge; the round that passes it is undone and merging
@@ -71,7 +71,14 @@ with an earlier rule that also merged codes without shared contexts: the periodi
 where actions matter only at junctions, went from 40 codes to 9 in
 three rounds (the third at +0.044) and stops at 14 (-0.009), still coarser than the 22
 cells AC-State's population loss allows; the arm's merges (128 to 12 codes) and the small
-house's (27 to 9) lower the held-out loss (-0.05, -0.12)."""
+house's (27 to 9) lower the held-out loss (-0.05, -0.12). On another CPU (session 7, the
+same seeds, other float rounding) the small house's first round (27 to 18 codes, within
+viewpoints) lowered it (-0.116 with 2 torch threads, -0.266 with 1), and the second
+(18 to 9, every merge within a viewpoint: 100% accuracy, 100% exo-noise-ignoring) ended
+at +0.0104 and +0.0230, which a bound of 0.01 undid. 0.03 sits between those and the
+cart's wrong third round (+0.044); the window is narrow, and the per-merge test above,
+not this bound, is what keeps the cart's 40 codes now."""
+
 MAX_PAIRS = 200_000
 """Held-out pairs used at most (evenly spaced): enough for every code, bounded in memory."""
 
