@@ -124,7 +124,8 @@ class VectorQuantizer(nn.Module):
         (``|z|^2 + |c|^2 - 2 z.c``), which cdist takes for batches over 25 rows: that
         shortcut loses the digits that break near-ties, so one observation's code depended
         on the batch it came in (41 of 400 NineMaze frames differed between one-row and
-        400-row calls on a random encoder). Direct distances cost 1.3x at 128 codes.
+        400-row calls on a random encoder; 13 still do, from the encoder's own rounding
+        on near-equal code vectors). Direct distances cost 1.3x at 128 codes.
         """
         return torch.cdist(z, self.codebook, compute_mode=EXACT_DISTANCES).argmin(dim=1)
 

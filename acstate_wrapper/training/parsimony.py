@@ -78,7 +78,6 @@ viewpoints) lowered it (-0.116 with 2 torch threads, -0.266 with 1), and the sec
 at +0.0104 and +0.0230, which a bound of 0.01 undid. 0.03 sits between those and the
 cart's wrong third round (+0.044); the window is narrow, and the per-merge test above,
 not this bound, is what keeps the cart's 40 codes now."""
-
 MAX_PAIRS = 200_000
 """Held-out pairs used at most (evenly spaced): enough for every code, bounded in memory."""
 
