@@ -76,8 +76,9 @@ same seeds, other float rounding) the small house's first round (27 to 18 codes,
 viewpoints) lowered it (-0.116 with 2 torch threads, -0.266 with 1), and the second
 (18 to 9, every merge within a viewpoint: 100% accuracy, 100% exo-noise-ignoring) ended
 at +0.0104 and +0.0230, which a bound of 0.01 undid. 0.03 sits between those and the
-cart's wrong third round (+0.044); the window is narrow, and the per-merge test above,
-not this bound, is what keeps the cart's 40 codes now."""
+cart's wrong third round (+0.044); the window is narrow: with 0.03 on that CPU the
+cart's AC-State codes merge 40 to 23 (78.6% held-out, ``acstate bench acdf``), the
+population-loss tie the paper reports, while ACDF's lumpability step keeps 40."""
 MAX_PAIRS = 200_000
 """Held-out pairs used at most (evenly spaced): enough for every code, bounded in memory."""
 
