@@ -102,3 +102,12 @@ def test_discover_with_a_config_file_logs_to_tensorboard(tmp_path):
     steps = [event.step for event in events.Scalars("train/val_loss")]
     assert steps == [record["step"] for record in metrics["history"]]
     assert metrics["run"]["train_config"]["steps"] == 60
+
+
+def test_an_id_without_its_namespace_gets_the_namespaced_one_suggested():
+    from acstate_wrapper.jobs.discover import make_env
+
+    with pytest.raises(ValueError, match=r"did you mean 'ExoEnvs/NineMaze-v0'\?"):
+        make_env("NineMaze-v0", {})
+    with pytest.raises(ValueError, match=r"registered ExoEnvs ids: .*ExoEnvs/NineMaze-v0"):
+        make_env("NoSuchMaze-v0", {})

@@ -58,6 +58,9 @@ def make_env(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
     try:
         return gym.make(env_id, **env_kwargs)
     except gym.error.Error as error:
+        namespaced = f"ExoEnvs/{env_id}"
+        if namespaced in gym.registry:
+            raise ValueError(f"cannot make {env_id!r}; did you mean {namespaced!r}?") from None
         known = ", ".join(sorted(i for i in gym.registry if i.startswith("ExoEnvs/")))
         raise ValueError(
             f"cannot make {env_id!r} ({error}); registered ExoEnvs ids: {known}"
