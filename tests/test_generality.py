@@ -14,12 +14,12 @@ import exo_envs
 from acstate_wrapper.cli import main
 from acstate_wrapper.data import collect_random, discrete_action_count
 from acstate_wrapper.jobs import generality
-from acstate_wrapper.jobs.discover import discover
+from acstate_wrapper.jobs.discover import collect_runs, discover, score
 from acstate_wrapper.jobs.explore import explore
 from acstate_wrapper.jobs.generality import CASES, GeneralityConfig, run_generality
 from acstate_wrapper.jobs.seeds import aggregate_rows, spread_cell, summarise
 from acstate_wrapper.jobs.tables import house
-from acstate_wrapper.training.trainer import TrainConfig
+from acstate_wrapper.training.trainer import TrainConfig, train
 
 TINY = TrainConfig(steps=4, batch_size=16, eval_every=2)
 """A few gradient steps: the tests check the plumbing, not what is learned."""
@@ -187,9 +187,6 @@ def test_the_default_configuration_mostly_recovers_a_small_overlay_case():
     short of full recovery (the extra codes are states split by the blocks), so this
     guards the part that works: the agent found under the blocks, and the codebook's 128
     codes merged to near one per state."""
-    from acstate_wrapper.jobs.discover import collect_runs, score
-    from acstate_wrapper.training.trainer import train
-
     env, trajectory, held_out = collect_runs(
         "ExoEnvs/FrozenLakeOverlay-v0", {"size": 24}, 10_000, 2_000, seed=0, progress=False
     )
