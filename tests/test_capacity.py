@@ -10,6 +10,8 @@ import torch
 
 from acstate_wrapper.checkpoint import load_model, save_model
 from acstate_wrapper.data import Trajectory
+from acstate_wrapper.jobs.discover import codebook_record
+from acstate_wrapper.jobs.reports import DiscoveryReport, discovery_markdown
 from acstate_wrapper.metrics import code_to_endo, endo_state_accuracy, state_parsimony
 from acstate_wrapper.nn.bottleneck import BottleneckConfig, VectorQuantizer
 from acstate_wrapper.training import parsimony
@@ -73,6 +75,14 @@ def test_codes_of_one_state_merge(six_states: Trajectory) -> None:
         split_codes, six_states.endo_states
     )
     assert split.merge is None
+    # the lumpability step follows the merge test, and only it; the report says both
+    assert merged.lumpability is not None and split.lumpability is None
+    book = codebook_record(merged)
+    report = DiscoveryReport("line", {}, 2500, 0, None, None, {}, 0, False, codebook=book)
+    counts = (merged.merge.codes_after, merged.lumpability.codes_after)
+    assert "to {}, and undoing the merges their counted transitions contradict left {}".format(
+        *counts
+    ) in discovery_markdown(report, n_merged)
 
 
 def test_codebook_grows_past_its_initial_size() -> None:

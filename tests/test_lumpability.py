@@ -1,4 +1,4 @@
-"""ACDF's lumpability step: merges whose codes lead elsewhere under some action are undone."""
+"""The lumpability step: merges whose codes lead elsewhere under some action are undone."""
 
 from __future__ import annotations
 

@@ -157,12 +157,14 @@ def categorical_exo_figures(
 
 
 def codebook_record(result: TrainResult) -> dict[str, Any]:
-    """The codebook's size and what the final merge test did, for the report."""
-    merge = result.merge
+    """The codebook's size and what the final merge test and the lumpability step did,
+    for the report."""
+    merge, lumpability = result.merge, result.lumpability
     return {
         "size": result.codebook_size,
         "codes_before_merge": None if merge is None else merge.codes_before,
         "codes_after_merge": None if merge is None else merge.codes_after,
+        "codes_after_lumpability": None if lumpability is None else lumpability.codes_after,
     }
 
 

@@ -71,7 +71,8 @@ class DiscoveryReport:
     house's camera elevation); empty otherwise."""
     codebook: dict[str, Any] = field(default_factory=dict)
     """The capacity chosen from the data: ``size`` (codes the codebook grew to) and
-    ``codes_before_merge`` / ``codes_after_merge`` (the final merge test's)."""
+    ``codes_before_merge`` / ``codes_after_merge`` (the final merge test's) and
+    ``codes_after_lumpability`` (after undoing the merges counted transitions contradict)."""
 
     def as_dict(self) -> dict[str, Any]:
         data = asdict(self)
@@ -134,6 +135,11 @@ def discovery_markdown(
             else f"; merging the codes the inverse model cannot tell apart took the codes "
             f"in use from {book['codes_before_merge']} to {book['codes_after_merge']}"
         )
+        if book.get("codes_after_lumpability") is not None:
+            merged += (
+                ", and undoing the merges their counted transitions contradict left "
+                f"{book['codes_after_lumpability']}"
+            )
         lines += [f"Codebook of {book['size']} codes (grown to fit the data){merged}.", ""]
     problems = report.diagnosis.get("problems", [])
     figures_line = diagnosis_figures(report.diagnosis)

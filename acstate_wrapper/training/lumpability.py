@@ -1,4 +1,4 @@
-"""Lumpability for ACDF: undo the merges that the latent forward model contradicts.
+"""Lumpability: undo the merges that the counted transitions contradict.
 
 The final merge test (:mod:`acstate_wrapper.training.parsimony`) merges codes the
 multi-step inverse model cannot tell apart. That is AC-State's criterion, and
@@ -8,7 +8,12 @@ latent dynamics are not Markov. ACDF's latent forward model asks more of a parti
 codes in one block must lead, under each action, to the same blocks. Here that is
 checked on counted transitions after the merge test, and a block whose members
 disagree is split (partition refinement towards the coarsest lumpable partition, as in
-bisimulation), so ACDF keeps only the merges both of its models allow.
+bisimulation). The trainer runs it after the merge test of every objective
+(``TrainConfig.lumpability``): the inverse head also tells rarely seen neighbours
+apart by little. CliffWalkingPanel, seed 0, 20,000 samples: the merge test took the far
+cells of the grid (40-55 training steps each) into their neighbours, 30 codes for 36
+states, 99.20% held out and 17.0% DDE; undoing what their successors contradict gave 34
+codes, 99.77% and 7.3%, as good as no merge test at all (118 codes, 99.87%, 7.4%).
 
 The refinement works on the quantizer's merges: each observation's nearest code vector
 (its *raw* code) keeps its vector when merged (``alias``), so a split gives the raw codes
@@ -183,18 +188,19 @@ def split_unlumpable(
     codes used on ``parts`` before and after. A codebook without merges (finite scalar
     quantization, or one not started) is left as it is."""
     quantizer = model.quantizer
-    codes = [model.encode(part.observations) for part in parts]
-    before = len(np.unique(np.concatenate(codes)))
     if not hasattr(quantizer, "alias") or not bool(quantizer.initialised):
-        return LumpabilityReport(before, before)
+        used = len(np.unique(np.concatenate([model.encode(part.observations) for part in parts])))
+        return LumpabilityReport(used, used)
+    # one encoder pass per part: a code is its raw code's block (``alias``)
     raw = [raw_codes(model, part.observations) for part in parts]
+    alias = quantizer.alias.cpu().numpy()
+    before = len(np.unique(np.concatenate([alias[part_raw] for part_raw in raw])))
     now, later, actions = [], [], []
     for part, part_raw in zip(parts, raw, strict=True):
         steps = np.flatnonzero(part.horizon >= 1)
         now.append(part_raw[steps])
         later.append(part_raw[steps + 1])
         actions.append(part.actions[steps])
-    alias = quantizer.alias.cpu().numpy()
     refined = refine_blocks(
         alias,
         np.concatenate(now),
@@ -206,5 +212,5 @@ def split_unlumpable(
         significance,
     )
     quantizer.alias.copy_(torch.from_numpy(refined).to(quantizer.alias.device))
-    after = len(np.unique(np.concatenate([model.encode(part.observations) for part in parts])))
+    after = len(np.unique(np.concatenate([refined[part_raw] for part_raw in raw])))
     return LumpabilityReport(before, after)

@@ -119,6 +119,10 @@ class TrainConfig:
             most this fraction of the touched pairs' action information (see
             :mod:`acstate_wrapper.training.parsimony`).
         merge_codes: run that final merge test (objectives with an inverse model).
+        lumpability: then undo the merges whose codes lead elsewhere under some action on
+            counted transitions (see :mod:`acstate_wrapper.training.lumpability`): the
+            inverse loss tells rarely seen neighbours apart by little, their successors
+            plainly. False keeps the inverse criterion alone (AC-State as published).
         restart_until: fraction of ``steps`` during which dead codes are restarted on
             random features (0: never; restarts late in training split states).
         val_fraction: the fraction of the trajectory held out for validation.
@@ -158,6 +162,7 @@ class TrainConfig:
     grow_codebook: bool = True
     parsimony_tolerance: float = MERGE_TOLERANCE
     merge_codes: bool = True
+    lumpability: bool = True
     restart_until: float = 0.0
     val_fraction: float = 0.2
     val_blocks: int = 1
@@ -472,10 +477,9 @@ class Trainer:
         )
 
     def _split_unlumpable(self, merge: MergeReport | None) -> LumpabilityReport | None:
-        """For an objective with a latent forward model (ACDF): undo the final merge
-        test's merges whose codes lead elsewhere under some action, counted on both
-        parts (see :mod:`acstate_wrapper.training.lumpability`)."""
-        if merge is None or self.objective.head != "latent_forward":
+        """Undo the final merge test's merges whose codes lead elsewhere under some
+        action, counted on both parts (see :mod:`acstate_wrapper.training.lumpability`)."""
+        if merge is None or not self.config.lumpability:
             return None
         return split_unlumpable(self.model, [self.val_part, self.train_pairs.part])
 

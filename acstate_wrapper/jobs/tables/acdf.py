@@ -177,6 +177,13 @@ as in the authors' code) both objectives merged true positions before the merge 
 (KL 0: 8 and 9 codes, 28% and 35% accuracy)."""
 
 
+def own_criterion(base: TrainConfig, objective: str) -> TrainConfig:
+    """``base`` with each objective's own merge criterion, the subject of this table:
+    AC-State's multi-step inverse merge test alone, as published; ACDF's followed by its
+    lumpability step (the trainer's default runs that step after either objective)."""
+    return replace(base, lumpability=objective == "acdf")
+
+
 def chain_of(env: gym.Env, flip_prob: float) -> TabularChain:
     """The chain to solve exhaustively: observation states (state and noise bit) when
     there are at most :data:`MAX_EXHAUSTIVE_STATES`, else the endogenous states alone
@@ -258,7 +265,14 @@ def _neural_verdicts(
         base = replace(TABULAR_TRAIN, max_k=k, warmup_k=min(k, TABULAR_TRAIN.warmup_k))
         for objective in OBJECTIVES:
             result, *_ = train_and_score(
-                objective, scale.neural, env, train_traj, held_out, False, seed, base
+                objective,
+                scale.neural,
+                env,
+                train_traj,
+                held_out,
+                False,
+                seed,
+                own_criterion(base, objective),
             )
             name, n_cells = learned_verdict(result.model, env)
             verdicts[(objective, k)] = f"{name} ({n_cells})"
@@ -294,7 +308,14 @@ def cart_rows(scale: AcdfScale, progress: bool, seed: int = CART_SEED) -> list[d
     for objective in OBJECTIVES:
         start = time.perf_counter()
         result, metrics, train_codes, _ = train_and_score(
-            objective, scale.cart, env, train_traj, held_out, progress, seed, CART_TRAIN
+            objective,
+            scale.cart,
+            env,
+            train_traj,
+            held_out,
+            progress,
+            seed,
+            own_criterion(CART_TRAIN, objective),
         )
         model = result.model
         mdp = LatentMDP.from_codes(train_codes, train_traj.actions, model.n_codes, 2)
