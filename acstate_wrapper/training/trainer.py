@@ -237,8 +237,8 @@ class TrainResult:
     merge: MergeReport | None = None
     """Codes before and after the final merge test, or None where it did not run."""
     lumpability: LumpabilityReport | None = None
-    """Codes before and after undoing the merges the latent forward model contradicts
-    (objectives with one, such as ``acdf``), or None where that did not run."""
+    """Codes before and after undoing the merges that counted transitions contradict
+    (``TrainConfig.lumpability``, after the merge test), or None where that did not run."""
 
 
 SETTLED_VALIDATIONS = 2
