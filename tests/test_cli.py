@@ -11,6 +11,7 @@ import pytest
 
 from acstate_wrapper.cli import _train_config, build_parser, main
 from acstate_wrapper.config_json import from_json, from_json_file
+from acstate_wrapper.jobs.discover import make_env
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.nn.encoders import EncoderConfig
 from acstate_wrapper.training.trainer import TrainConfig
@@ -105,8 +106,6 @@ def test_discover_with_a_config_file_logs_to_tensorboard(tmp_path):
 
 
 def test_an_id_without_its_namespace_gets_the_namespaced_one_suggested():
-    from acstate_wrapper.jobs.discover import make_env
-
     with pytest.raises(ValueError, match=r"did you mean 'ExoEnvs/NineMaze-v0'\?"):
         make_env("NineMaze-v0", {})
     with pytest.raises(ValueError, match=r"registered ExoEnvs ids: .*ExoEnvs/NineMaze-v0"):
