@@ -97,9 +97,8 @@ def test_extractor_without_weights_refuses_to_encode(encoder, tmp_path):
     # loading a saved state fills them in
     loaded = ACStateFeaturesExtractor(space, encoder)
     extractor.load_state_dict(loaded.state_dict())
-    torch.testing.assert_close(
-        extractor(torch.as_tensor(_observations(2))), loaded(torch.as_tensor(_observations(2)))
-    )
+    observations = torch.as_tensor(_observations(2))  # one draw: its actions are random
+    torch.testing.assert_close(extractor(observations), loaded(observations))
     with pytest.raises(CheckpointError, match="encoder_config"):
         ACStateFeaturesExtractor(space, encoder, encoder_config="{not json")
     with pytest.raises(TypeError, match="policy_kwargs"):

@@ -16,6 +16,7 @@ import exo_envs  # noqa: F401
 from acstate_wrapper.checkpoint import CheckpointError, load_model, model_digest, save_model
 from acstate_wrapper.data import Trajectory, collect_random, sample_pairs, segment_horizon
 from acstate_wrapper.jobs.discover import discover, score
+from acstate_wrapper.jobs.reports import warm_up_lines
 from acstate_wrapper.metrics import evaluate_codes
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.nn.encoders import MIN_TOKEN_WEIGHT, EncoderConfig, default_encoder_kind
@@ -309,6 +310,40 @@ def test_diagnosis_problems_from_hand_values():
     doubtful = dataclasses.replace(scored, block_agreement=0.8, head_loss=1.2, seed_agreement=0.1)
     assert list(doubtful.problems_by_kind) == ["blocks", "counted", "seeds"]
     assert doubtful.as_dict()["counted_gap"] == pytest.approx(0.9)
+
+
+def last_action_trajectory(steps: int = 3000, n_actions: int = 4, seed: int = 0) -> Trajectory:
+    """Each observation is the one-hot of the action before it: a one-step pair tells
+    its action exactly, and a longer one nothing."""
+    actions = np.random.default_rng(seed).integers(n_actions, size=steps)
+    observations = np.zeros((steps + 1, n_actions), np.float32)
+    observations[np.arange(1, steps + 1), actions] = 1.0
+    horizon = np.arange(steps, 0, -1)
+    return Trajectory(observations, actions, n_actions, np.ones(steps, bool), horizon)
+
+
+def test_a_warm_up_at_chance_restarts_narrow():
+    """Warm-up horizons up to 40 on :func:`last_action_trajectory`: the warm-up's loss
+    stays within 5% of chance, the narrow restart (one-step pairs, no noise) leaves
+    chance before the codebook starts, and the step budget counts again from the
+    restart."""
+    trajectory = last_action_trajectory()
+    config = TrainConfig(
+        steps=200, batch_size=64, max_k=40, warmup_k=40, eval_every=10, num_threads=1
+    )
+    with pytest.warns(DiscoveryWarning, match="hardly better than chance"):
+        result = train(trajectory, config, progress=False)
+    assert config.quantize_after * config.steps < (result.restarted_at or 0)
+    codebook_from = result.history[0]["step"]  # before the narrow phase's limit
+    assert codebook_from < result.restarted_at + config.warmup_limit * config.steps
+    assert result.history[-1]["step"] == result.restarted_at + config.steps
+    assert result.model.gaussian.noise_enabled
+    assert f"at step {result.restarted_at}" in warm_up_lines(result.restarted_at)[0]
+    unrestarted = dataclasses.replace(config, narrow_restart=False)
+    with pytest.warns(DiscoveryWarning, match="hardly better than chance"):
+        plain = train(trajectory, unrestarted, progress=False)
+    assert plain.restarted_at is None and plain.history[-1]["step"] == config.steps
+    assert warm_up_lines(None) == []
 
 
 def test_self_diagnosis_flags_a_deliberately_unsettled_run():

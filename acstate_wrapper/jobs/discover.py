@@ -289,6 +289,7 @@ def discover(
         run=run_record(config),
         exo=categorical_exo_figures(trajectory, held_out, train_codes, test_codes),
         codebook=codebook_record(result),
+        warm_up_restarted_at=result.restarted_at,
         diagnosis={
             **({} if diagnosis is None else diagnosis.as_dict()),
             "markov": markov_summary(result.model, trajectory, held_out, train_codes, test_codes),

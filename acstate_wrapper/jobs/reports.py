@@ -73,6 +73,9 @@ class DiscoveryReport:
     """The capacity chosen from the data: ``size`` (codes the codebook grew to) and
     ``codes_before_merge`` / ``codes_after_merge`` (the final merge test's) and
     ``codes_after_lumpability`` (after undoing the merges counted transitions contradict)."""
+    warm_up_restarted_at: int | None = None
+    """The step at which the warm-up, still at chance, restarted narrow
+    (``TrainConfig.narrow_restart``); None where it did not."""
 
     def as_dict(self) -> dict[str, Any]:
         data = asdict(self)
@@ -141,6 +144,7 @@ def discovery_markdown(
                 f"{book['codes_after_lumpability']}"
             )
         lines += [f"Codebook of {book['size']} codes (grown to fit the data){merged}.", ""]
+    lines += warm_up_lines(report.warm_up_restarted_at)
     problems = report.diagnosis.get("problems", [])
     figures_line = diagnosis_figures(report.diagnosis)
     lines += [
@@ -153,6 +157,18 @@ def discovery_markdown(
     if "markov" in report.diagnosis:
         lines += [f"**Markov check:** {report.diagnosis['markov']['message']}", ""]
     return markdown_document(lines, figures)
+
+
+def warm_up_lines(restarted_at: int | None) -> list[str]:
+    """What the report says about a warm-up that restarted narrow (nothing otherwise)."""
+    if restarted_at is None:
+        return []
+    return [
+        f"The warm-up's held-out inverse loss was still at chance at step {restarted_at}, "
+        "so it restarted from the initial weights on one-step pairs without the "
+        "bottleneck's noise (`narrow_restart`).",
+        "",
+    ]
 
 
 def diagnosis_figures(diagnosis: dict[str, Any]) -> str:

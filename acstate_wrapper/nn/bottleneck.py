@@ -55,11 +55,14 @@ class GaussianBottleneck(nn.Module):
 
     The quantizer acts on the mean, so codes are deterministic; the noise is added to the
     quantized vector (:meth:`noisy`) during training, which is what limits the
-    information the inverse model can read from a code.
+    information the inverse model can read from a code. The trainer switches the noise
+    off (``noise_enabled``) for a warm-up that restarts at chance (see
+    ``TrainConfig.narrow_restart``).
     """
 
     def __init__(self, in_dim: int, latent_dim: int) -> None:
         super().__init__()
+        self.noise_enabled = True
         self.proj = nn.Linear(in_dim, 2 * latent_dim)
         with torch.no_grad():  # start with little noise so the encoder can learn at all
             self.proj.bias[latent_dim:].fill_(-4.0)
@@ -71,7 +74,7 @@ class GaussianBottleneck(nn.Module):
         return mu, log_var, kl
 
     def noisy(self, vectors: torch.Tensor, log_var: torch.Tensor) -> torch.Tensor:
-        if not self.training:
+        if not (self.training and self.noise_enabled):
             return vectors
         return vectors + torch.randn_like(vectors) * (0.5 * log_var).exp()
 

@@ -30,6 +30,7 @@ from acstate_wrapper.nn.device import check_device_name, resolve_device
 from acstate_wrapper.nn.encoders import EncoderConfig
 from acstate_wrapper.nn.model import ACStateModel, ModelConfig
 from acstate_wrapper.training.evaluation import (
+    MIN_ACTION_INFORMATION,
     DiscoveryWarning,
     EarlyStopping,
     HeldOutProbe,
@@ -95,6 +96,14 @@ class TrainConfig:
         warmup_tolerance: the least fall of the held-out loss (nats) that counts as one.
         warmup_k: the largest horizon used during the warm-up, where short horizons give
             the strongest signal for finding the controlled features.
+        narrow_restart: when the warm-up ends with a held-out loss still at chance (the
+            self-diagnosis' threshold), restart it once, narrow: from the initial
+            weights, on one-step pairs only and without bottleneck noise, where a small
+            agent under large moving distractors, or the right tile among many, gives
+            the strongest gradient. The codebook starts once that loss has left chance
+            and stopped falling; then training goes on as usual. The warm-up's
+            fractions and ``steps`` count again from the restart, so a run can take up
+            to ``warmup_limit`` x ``steps`` more steps.
         short_k_fraction: once quantizing, the fraction of each batch still drawn with
             ``k <= warmup_k``. Long horizons alone barely penalise merging two
             neighbouring states, so as the KL grows the codes of neighbours would merge;
@@ -154,6 +163,7 @@ class TrainConfig:
     warmup_patience: int = 3
     warmup_tolerance: float = 0.01
     warmup_k: int = 4
+    narrow_restart: bool = True
     short_k_fraction: float = 0.5
     settle: float = 0.05
     finetune_lr: float = 0.0
@@ -239,6 +249,9 @@ class TrainResult:
     lumpability: LumpabilityReport | None = None
     """Codes before and after undoing the merges that counted transitions contradict
     (``TrainConfig.lumpability``, after the merge test), or None where that did not run."""
+    restarted_at: int | None = None
+    """The step at which the warm-up, still at chance, restarted narrow
+    (``TrainConfig.narrow_restart``), or None."""
 
 
 SETTLED_VALIDATIONS = 2
@@ -381,6 +394,9 @@ class Trainer:
                 self.train_pairs.spread_sample(), self.train_pairs.prepared
             )
         self.n_eval = min(2048, max(256, len(eligible_steps(val_part))))
+        self.clock = 0  # the step the warm-up's fractions and the step budget count from
+        self.narrow = False  # warming up on one-step pairs without the bottleneck's noise
+        self.restarted_at: int | None = None
         self._build_probes()
         self.warmup = Plateau(config.warmup_patience, config.warmup_tolerance)
         self.settled = Plateau(SETTLED_VALIDATIONS, config.warmup_tolerance)
@@ -396,7 +412,7 @@ class Trainer:
         pairs each time they are built: their seeds are fixed)."""
         config = self.config
         self.val_probe = HeldOutProbe(
-            self.val_pairs, config.max_k, self.n_eval, config.seed + 1, config.warmup_k
+            self.val_pairs, config.max_k, self.n_eval, config.seed + 1, self._warm_up_k
         )
         self.train_probe = HeldOutProbe(
             self.train_pairs, config.max_k, self.n_eval, config.seed + 2
@@ -415,15 +431,29 @@ class Trainer:
     def quantizing(self) -> bool:
         return bool(self.model.quantizer.initialised)
 
+    @property
+    def _warm_up_k(self) -> int:
+        """The warm-up's largest horizon: 1 while narrow (see ``narrow_restart``)."""
+        return 1 if self.narrow else self.config.warmup_k
+
+    @property
+    def last_step(self) -> int:
+        """The run's last step: ``steps`` after the warm-up's clock."""
+        return self.clock + self.config.steps
+
     # ------------------------------------------------------------ the loop
     def run(self, progress: bool = True) -> TrainResult:
-        """Train until ``config.steps`` or early stopping; return the best checkpoint."""
+        """Train until :attr:`last_step` or early stopping; return the best checkpoint."""
         config = self.config
-        bar = tqdm(range(1, config.steps + 1), desc="training", disable=not progress, leave=False)
-        for step in bar:
+        bar = tqdm(total=config.steps, desc="training", disable=not progress, leave=False)
+        step = 0
+        while step < self.last_step:
+            step += 1
+            bar.total = self.last_step  # a narrow restart moves it
+            bar.update()
             self._begin_step(step)
             self._gradient_step(step)
-            if step % config.eval_every and step != config.steps:
+            if step % config.eval_every and step != self.last_step:
                 continue
             if not self.quantizing:
                 if self.model.tokenised:
@@ -453,6 +483,7 @@ class Trainer:
             codebook_size=self.model.n_codes,
             merge=merge,
             lumpability=lumpability,
+            restarted_at=self.restarted_at,
         )
 
     @property
@@ -501,8 +532,7 @@ class Trainer:
         """Restart window, codebook start and the encoder's learning rate at ``step``."""
         self.model.quantizer.restarts_enabled = self.restarts(step)
         if not self.quantizing and self._warm_up_done(step):
-            self._start_codebook()
-            self._quantizing_from(step)
+            self._end_warm_up_phase(step)
         if self.quantizing:
             self.optimiser.param_groups[0]["lr"] = self.encoder_lr(step)
 
@@ -514,17 +544,63 @@ class Trainer:
         return self.val_probe.loss(self.model, self.objective)[0]
 
     def _warm_up_done(self, step: int) -> bool:
-        """Quantize once ``quantize_after`` has passed, the held-out loss has stopped
-        falling and, for tile tokens, the selection gate has settled on one tile (weight
-        above 0.9); at the latest at ``warmup_limit``."""
+        """The warm-up phase ends once ``quantize_after`` has passed, the held-out loss has
+        stopped falling and, for tile tokens, the selection gate has settled on one tile
+        (weight above 0.9); at the latest at ``warmup_limit``. A narrow phase ends as
+        soon as its loss has left chance and stopped falling."""
         config = self.config
-        if step <= config.quantize_after * config.steps:
+        elapsed = step - self.clock
+        if not self.narrow and elapsed <= config.quantize_after * config.steps:
             return False
-        if step >= config.warmup_limit * config.steps:
+        if elapsed >= config.warmup_limit * config.steps:
             return True
+        if self.narrow:  # ends as soon as it has left chance and stopped falling
+            return self.warmup.plateaued and not self._warm_up_at_chance()
         if self.model.tokenised and float(self.model.encoder.token_weights().max()) <= 0.9:
             return False
         return self.warmup.plateaued
+
+    def _warm_up_at_chance(self) -> bool:
+        """Whether the warm-up's best held-out inverse loss explains less of the action
+        than the self-diagnosis requires (``MIN_ACTION_INFORMATION``)."""
+        chance = math.log(self.model.config.n_actions)
+        return chance - self.warmup.best < MIN_ACTION_INFORMATION * chance
+
+    def _end_warm_up_phase(self, step: int) -> None:
+        """Start the codebook, unless the warm-up is at chance and may restart narrow
+        (``narrow_restart``). After a narrow warm-up, ``warmup_k`` and the noise are back
+        before the codebook starts (its size is chosen at the usual horizons)."""
+        config = self.config
+        may_restart = config.narrow_restart and self._trains_inverse and not self.narrow
+        if may_restart and self._warm_up_at_chance():
+            self.restarted_at = self.clock = step
+            self._reinitialise()
+            self._set_narrow(True)
+            return
+        if self.narrow:
+            self._set_narrow(False)
+        self._start_codebook()
+        self._quantizing_from(step)
+
+    @torch.no_grad()
+    def _reinitialise(self) -> None:
+        """The initial weights again (drawn anew from the run's seed) and a fresh
+        optimiser; buffers (the input statistics, a tile gate) stay. Weights trained at
+        chance start the narrow warm-up badly: on MiniGridEmpty8x8Overlay, seed 0, it then
+        memorised (held-out one-step loss up to 3.5 nats), from fresh weights it left
+        chance (1.03 nats)."""
+        torch.manual_seed(self.config.seed)
+        fresh = dict(ACStateModel(self.model.config).named_parameters())
+        for name, parameter in self.model.named_parameters():
+            parameter.copy_(fresh[name])
+        self.optimiser = _optimiser(self.model, self.config.lr)
+
+    def _set_narrow(self, narrow: bool) -> None:
+        """Enter or leave the narrow warm-up: its horizons, probes and plateau."""
+        self.narrow = narrow
+        self.model.gaussian.noise_enabled = not narrow
+        self.warmup = Plateau(self.config.warmup_patience, self.config.warmup_tolerance)
+        self._build_probes()
 
     @torch.no_grad()
     def _start_codebook(self) -> None:
@@ -570,13 +646,13 @@ class Trainer:
 
     def _batch(self) -> PairBatch:
         """Pairs with ``k <= warmup_k`` while warming up (their inverse signal is the
-        strongest); once quantizing, ``short_k_fraction`` of them still are, the rest
-        reach ``max_k``."""
+        strongest; ``k = 1`` while narrow); once quantizing, ``short_k_fraction`` of them
+        still are, the rest reach ``max_k``."""
         config = self.config
         n_short = config.batch_size
         if self.quantizing:
             n_short = round(config.batch_size * config.short_k_fraction)
-        short_k = min(config.max_k, config.warmup_k)
+        short_k = min(config.max_k, self._warm_up_k)
         return self.train_pairs.mixed_horizons(
             config.batch_size, n_short, short_k, config.max_k, self.rng
         )
