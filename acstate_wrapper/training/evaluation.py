@@ -53,6 +53,14 @@ MIN_ACTION_INFORMATION = 0.05
 state must explain at short horizons on held-out data. Codes of exogenous noise explain
 none of it: NineMaze at 1,000 samples selected a distractor's tile, and its held-out loss
 (1.50 nats) exceeded chance (log 4 = 1.39)."""
+
+
+def at_chance(loss: float, chance: float) -> bool:
+    """Whether an inverse ``loss`` explains less of the action than
+    :data:`MIN_ACTION_INFORMATION` of its entropy ``chance`` (``log n_actions``)."""
+    return chance - loss < MIN_ACTION_INFORMATION * chance
+
+
 GATE_SETTLED = 0.9
 """The selection gate has settled when one tile holds at least this weight."""
 
@@ -102,7 +110,7 @@ class TrainDiagnosis:
         checks: list[tuple[str, bool, Callable[[], str]]] = [
             (
                 "chance",
-                loss is not None and chance - loss < MIN_ACTION_INFORMATION * chance,
+                loss is not None and at_chance(loss, chance),
                 lambda: (
                     f"the codes predict the agent's actions hardly better than chance on "
                     f"held-out data (inverse loss {loss:.3f} nats at short horizons, chance "

@@ -30,7 +30,6 @@ from acstate_wrapper.nn.device import check_device_name, resolve_device
 from acstate_wrapper.nn.encoders import EncoderConfig
 from acstate_wrapper.nn.model import ACStateModel, ModelConfig
 from acstate_wrapper.training.evaluation import (
-    MIN_ACTION_INFORMATION,
     DiscoveryWarning,
     EarlyStopping,
     HeldOutProbe,
@@ -38,6 +37,7 @@ from acstate_wrapper.training.evaluation import (
     MemorisationWarning,
     Plateau,
     TrainDiagnosis,
+    at_chance,
     diagnose,
 )
 from acstate_wrapper.training.lumpability import LumpabilityReport, split_unlumpable
@@ -394,7 +394,6 @@ class Trainer:
                 self.train_pairs.spread_sample(), self.train_pairs.prepared
             )
         self.n_eval = min(2048, max(256, len(eligible_steps(val_part))))
-        self.clock = 0  # the step the warm-up's fractions and the step budget count from
         self.narrow = False  # warming up on one-step pairs without the bottleneck's noise
         self.restarted_at: int | None = None
         self._build_probes()
@@ -435,6 +434,12 @@ class Trainer:
     def _warm_up_k(self) -> int:
         """The warm-up's largest horizon: 1 while narrow (see ``narrow_restart``)."""
         return 1 if self.narrow else self.config.warmup_k
+
+    @property
+    def clock(self) -> int:
+        """The step the warm-up's fractions and the step budget count from: 0, or the
+        narrow restart's."""
+        return self.restarted_at or 0
 
     @property
     def last_step(self) -> int:
@@ -561,10 +566,9 @@ class Trainer:
         return self.warmup.plateaued
 
     def _warm_up_at_chance(self) -> bool:
-        """Whether the warm-up's best held-out inverse loss explains less of the action
-        than the self-diagnosis requires (``MIN_ACTION_INFORMATION``)."""
-        chance = math.log(self.model.config.n_actions)
-        return chance - self.warmup.best < MIN_ACTION_INFORMATION * chance
+        """Whether the warm-up's best held-out inverse loss is at chance by the
+        self-diagnosis' own measure (:func:`~acstate_wrapper.training.evaluation.at_chance`)."""
+        return at_chance(self.warmup.best, math.log(self.model.config.n_actions))
 
     def _end_warm_up_phase(self, step: int) -> None:
         """Start the codebook, unless the warm-up is at chance and may restart narrow
@@ -573,7 +577,7 @@ class Trainer:
         config = self.config
         may_restart = config.narrow_restart and self._trains_inverse and not self.narrow
         if may_restart and self._warm_up_at_chance():
-            self.restarted_at = self.clock = step
+            self.restarted_at = step
             self._reinitialise()
             self._set_narrow(True)
             return
