@@ -10,6 +10,14 @@ with the observation space's bounds, then standardised per element) to
   of the height) -> ``"tiles"``: one token per tile, the prior that lets AC-State pick
   out the controlled maze among exogenous ones cheaply;
 * other images -> ``"cnn"``.
+
+Why a plain CNN for noise that overlaps the agent: with translucent squares over a
+FrozenLake frame (``ExoEnvs/FrozenLakeOverlay-v0``, 20,000 samples, seed 0) it was
+measured against two coordinate channels (CoordConv), spatial-softmax keypoints and a
+whitened nearest-mean code assignment, and none did better held out (98.1%, 98.0% and
+98.4% against 98.5%; the keypoints took six times as long). Every one is right on the
+training block; what is left is generalisation to unseen arrangements of the noise
+(``benchmarks/results/NOTES.md``, "Encoders for noise over the agent").
 """
 
 from __future__ import annotations
