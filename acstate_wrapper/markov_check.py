@@ -58,19 +58,30 @@ class MarkovReport:
         split_pairs: the well-visited pairs below the threshold, worst first.
         forward_loss: held-out ``-log P(c' | c, a)`` (nats) under the given forward
             model, or None.
-        markov: whether ``determinism`` reaches the threshold.
+        markov: whether ``determinism`` reaches the threshold; None when no pair was
+            seen ``min_count`` times, so the check could not tell (many codes, or a
+            short held-out run).
         threshold: that threshold.
+        min_count: the visits a pair needs to be counted.
     """
 
     determinism: float
     transitions: int
     split_pairs: list[SplitPair] = field(default_factory=list)
     forward_loss: float | None = None
-    markov: bool = True
+    markov: bool | None = True
     threshold: float = DETERMINISM_THRESHOLD
+    min_count: int = 20
 
     def message(self) -> str:
         """One paragraph for a report: the finding and, if not Markov, the fix."""
+        if self.markov is None:
+            return (
+                "The Markov check could not tell: no (code, action) pair was seen "
+                f"{self.min_count} times in the held-out run. Score a longer held-out run "
+                "(`--eval-samples`), or expect many codes to be rarely visited states or "
+                "codes that split states."
+            )
         figures = (
             f"{100 * self.determinism:.1f}% of {self.transitions} held-out transitions go to "
             f"their (code, action) pair's most frequent next code"
@@ -132,7 +143,7 @@ def markov_check(
     totals, tops = counts.sum(axis=2), counts.max(axis=2)
     kept = totals >= min_count
     counted = int(totals[kept].sum())
-    determinism = float(tops[kept].sum() / counted) if counted else 1.0
+    determinism = float(tops[kept].sum() / counted) if counted else 1.0  # unjudged
     shares = np.divide(tops, totals, out=np.ones(totals.shape), where=totals > 0)
     split = [
         SplitPair(
@@ -159,6 +170,7 @@ def markov_check(
         transitions=counted,
         split_pairs=split,
         forward_loss=forward_loss,
-        markov=determinism >= threshold,
+        markov=determinism >= threshold if counted else None,
         threshold=threshold,
+        min_count=min_count,
     )

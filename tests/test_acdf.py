@@ -298,3 +298,11 @@ def test_markov_check_flags_the_ac_state_encoder_and_suggests_acdf():
     probs = LatentMDP.from_codes(tied, actions, 3, 2).transition_probs()
     assert markov_check(tied, actions, forward_probs=probs).forward_loss > 0.3
     assert "looks Markov" in truth.message()
+
+
+def test_markov_check_says_when_it_cannot_tell():
+    codes = np.arange(41) % 20  # 20 codes, each (code, action) pair seen twice at most
+    report = markov_check(codes, np.zeros(40, dtype=np.int64))
+    assert report.markov is None and report.transitions == 0
+    assert "could not tell" in report.message() and "20 times" in report.message()
+    assert markov_check(codes, np.zeros(40, dtype=np.int64), min_count=2).markov

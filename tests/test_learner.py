@@ -381,6 +381,7 @@ def test_discovery_records_the_training_settings_and_versions(tmp_path):
     saved = json.loads((tmp_path / "encoder" / "config.json").read_text())["extra"]
     for run in (metrics["run"], saved["run"]):
         assert run["train_config"]["steps"] == 60 and run["train_config"]["max_k"] == 4
+        assert run["torch_threads"] == 1
         assert run["versions"]["torch"].split("+")[0] == torch.__version__.split("+")[0]
         assert run["versions"]["gymnasium"] == gym.__version__
 

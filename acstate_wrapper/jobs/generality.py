@@ -363,11 +363,12 @@ def generality_table(rows: Sequence[dict[str, Any]]) -> TableResult:
 
 def _diagnosis_notes(row: dict[str, Any]) -> list[str]:
     """Per seed of a case row: the targets missed, the self-diagnosis problems and the
-    Markov check's message when it is not Markov (nothing when all is well)."""
+    Markov check's message when it is not Markov or could not tell (nothing when all is
+    well)."""
     lines = []
     for seed_row in row["per_seed"]:
         said = [*seed_row["missed"], *seed_row["problems"]]
-        if seed_row["markov"] is False:
+        if seed_row["markov"] is not True and seed_row["markov_message"]:
             said.append(seed_row["markov_message"])
         if said:
             lines.append(f"seed {seed_row['seed']}: " + "; ".join(said))

@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from acstate_wrapper.metrics import DiscoveryMetrics
+from acstate_wrapper.training.trainer import default_num_threads
 
 if TYPE_CHECKING:
     from acstate_wrapper.jobs.planning_trials import PlanningResult
@@ -35,8 +36,18 @@ def package_versions() -> dict[str, str | None]:
 
 def run_record(config: Any) -> dict[str, Any]:
     """What reproduces a run besides the env and seed: every training setting (a
-    :class:`~acstate_wrapper.training.TrainConfig` as a dict) and the package versions."""
-    return {"train_config": asdict(config), "versions": package_versions()}
+    :class:`~acstate_wrapper.training.TrainConfig` as a dict), the torch CPU threads it
+    trained with and the package versions.
+
+    The thread count belongs here because torch's CPU kernels sum in an order that
+    depends on it: one seed with another count gives other codes (DistractorArmSmall,
+    seed 2: 99.87% held out with one thread, 99.63% with two).
+    """
+    return {
+        "train_config": asdict(config),
+        "torch_threads": config.num_threads or default_num_threads(),
+        "versions": package_versions(),
+    }
 
 
 def markdown_document(lines: list[str], figures: tuple[str, ...] | list[str] = ()) -> str:
