@@ -79,8 +79,8 @@ class MarkovReport:
             return (
                 "The Markov check could not tell: no (code, action) pair was seen "
                 f"{self.min_count} times in the held-out run. Score a longer held-out run "
-                "(`--eval-samples`), or expect many codes to be rarely visited states or "
-                "codes that split states."
+                "(`--eval-samples`); many codes for few held-out steps can also mean codes "
+                "that split states."
             )
         figures = (
             f"{100 * self.determinism:.1f}% of {self.transitions} held-out transitions go to "
@@ -143,7 +143,7 @@ def markov_check(
     totals, tops = counts.sum(axis=2), counts.max(axis=2)
     kept = totals >= min_count
     counted = int(totals[kept].sum())
-    determinism = float(tops[kept].sum() / counted) if counted else 1.0  # unjudged
+    determinism = float(tops[kept].sum() / counted) if counted else 1.0  # markov: None
     shares = np.divide(tops, totals, out=np.ones(totals.shape), where=totals > 0)
     split = [
         SplitPair(
