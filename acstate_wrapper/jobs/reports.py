@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from acstate_wrapper.metrics import DiscoveryMetrics
-from acstate_wrapper.training.trainer import default_num_threads
+from acstate_wrapper.training.trainer import training_threads
 
 if TYPE_CHECKING:
     from acstate_wrapper.jobs.planning_trials import PlanningResult
@@ -45,7 +45,7 @@ def run_record(config: Any) -> dict[str, Any]:
     """
     return {
         "train_config": asdict(config),
-        "torch_threads": config.num_threads or default_num_threads(),
+        "torch_threads": training_threads(config),
         "versions": package_versions(),
     }
 

@@ -30,6 +30,7 @@ from acstate_wrapper.nn.device import check_device_name, resolve_device
 from acstate_wrapper.nn.encoders import EncoderConfig
 from acstate_wrapper.nn.model import ACStateModel, ModelConfig
 from acstate_wrapper.training.evaluation import (
+    GATE_SETTLED,
     DiscoveryWarning,
     EarlyStopping,
     HeldOutProbe,
@@ -292,6 +293,12 @@ def default_num_threads() -> int:
     return min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1)
 
 
+def training_threads(config: TrainConfig) -> int:
+    """The torch CPU threads a run with ``config`` trains on: ``num_threads``, else
+    :func:`default_num_threads`."""
+    return config.num_threads or default_num_threads()
+
+
 def observation_bounds(
     trajectory: Trajectory, observation_space: gym.spaces.Space | None
 ) -> tuple[float, float]:
@@ -372,7 +379,7 @@ class Trainer:
         train_part, val_part = trajectory.split(config.val_fraction, config.val_blocks)
         eligible_steps(train_part)
         eligible_steps(val_part)
-        torch.set_num_threads(config.num_threads or default_num_threads())
+        torch.set_num_threads(training_threads(config))
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
         fresh = model is None
@@ -551,8 +558,8 @@ class Trainer:
     def _warm_up_done(self, step: int) -> bool:
         """The warm-up phase ends once ``quantize_after`` has passed, the held-out loss has
         stopped falling and, for tile tokens, the selection gate has settled on one tile
-        (weight above 0.9); at the latest at ``warmup_limit``. A narrow phase ends as
-        soon as its loss has left chance and stopped falling."""
+        (weight above ``GATE_SETTLED``); at the latest at ``warmup_limit``. A narrow
+        phase ends as soon as its loss has left chance and stopped falling."""
         config = self.config
         elapsed = step - self.clock
         if not self.narrow and elapsed <= config.quantize_after * config.steps:
@@ -561,7 +568,8 @@ class Trainer:
             return True
         if self.narrow:  # ends as soon as it has left chance and stopped falling
             return self.warmup.plateaued and not self._warm_up_at_chance()
-        if self.model.tokenised and float(self.model.encoder.token_weights().max()) <= 0.9:
+        gate = self.model.encoder.token_weights().max() if self.model.tokenised else None
+        if gate is not None and float(gate) <= GATE_SETTLED:
             return False
         return self.warmup.plateaued
 
