@@ -7,7 +7,10 @@ not Markov: in an environment whose controllable dynamics are deterministic, the
 counted transitions of a ``(code, action)`` pair spread over several next codes, and
 plans in that MDP go astray. :func:`markov_check` measures how deterministic the
 held-out transitions are (and, given one, how well a forward model predicts them) and
-says when to retrain with ``--objective acdf``.
+says when to retrain with ``--objective acdf``. Stochastic dynamics, and codes that
+change at random on held-out frames, spread a pair's next codes too; given the training
+codes, :func:`history_gain` tells merged states apart from both: only for merged states
+does the step before predict the next code better.
 
 Example:
     >>> codes = np.array([0, 1, 0, 1, 0, 1, 0])     # 0 -> 1 -> 0 ...: deterministic
@@ -23,8 +26,11 @@ Example:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
+
+from acstate_wrapper.code_consistency import Transitions
 
 DETERMINISM_THRESHOLD = 0.95
 """Below this share of held-out transitions following their pair's likeliest successor,
@@ -33,6 +39,21 @@ the latent MDP is reported as not Markov (an encoder right on 97.5% of steps kee
 
 FORWARD_FLOOR = 1e-6
 """The forward model's probability of a held-out transition it never predicted."""
+
+MIN_HISTORY_GAIN = 0.01
+"""The least :func:`history_gain` (a share of held-out transitions) that says spread
+transitions come from merged states. Synthetic checks (20,000 random steps, ground-truth
+codes, the last fifth held out): a Markov latent MDP scores 0 in deterministic FrozenLake
+and CliffWalking and -0.011 in slippery FrozenLake; codes with 1-3% random errors -0.001
+to +0.005; two pairs of states merged +0.005 (4x4 FrozenLake) to +0.068 (8x8); every
+other state merged +0.06. Trained codes (1 thread, default ``TrainConfig``, fresh
+held-out run): CliffWalkingOverlay seed 4, 92.8% accurate, 93.3% deterministic, -0.0003:
+its errors are frames coded at random, not merged states."""
+
+HISTORY_PRIOR = 2.0
+"""Pseudo-transitions of ``P(c' | c, a)`` behind each counted
+``P(c' | c_prev, a_prev, c, a)`` of :func:`history_gain`: a context seen once or twice
+predicts what its pair does."""
 
 
 @dataclass
@@ -63,6 +84,8 @@ class MarkovReport:
             short held-out run).
         threshold: that threshold.
         min_count: the visits a pair needs to be counted.
+        history_gain: :func:`history_gain` against the training codes, or None (not
+            given them).
     """
 
     determinism: float
@@ -72,6 +95,12 @@ class MarkovReport:
     markov: bool | None = True
     threshold: float = DETERMINISM_THRESHOLD
     min_count: int = 20
+    history_gain: float | None = None
+
+    @property
+    def merges_states(self) -> bool:
+        """Whether the spread comes from merged states (see :func:`merges_states`)."""
+        return merges_states(self.determinism, self.history_gain, self.threshold)
 
     def message(self) -> str:
         """One paragraph for a report: the finding and, if not Markov, the fix."""
@@ -94,14 +123,158 @@ class MarkovReport:
             f"code {p.code} action {p.action}: {100 * p.top_share:.0f}% of {p.count}"
             for p in self.split_pairs[:3]
         )
-        return (
-            f"The latent MDP is not Markov on held-out data: {figures} (threshold "
-            f"{100 * self.threshold:.0f}%); {len(self.split_pairs)} pairs are split ({worst}). "
-            "If the environment's controllable dynamics are deterministic, the codes merge "
-            "states with different futures, which the multi-step inverse loss alone "
-            "cannot see: retrain with `--objective acdf` (multi-step inverse plus a latent "
-            "forward model; see the README, 'When to choose --objective acdf')."
+        spread = (
+            "deterministic"
+            if self.history_gain is not None and not self.merges_states
+            else "Markov"
         )
+        finding = (
+            f"The latent MDP is not {spread} on held-out data: {figures} (threshold "
+            f"{100 * self.threshold:.0f}%); {len(self.split_pairs)} pairs are split ({worst})."
+        )
+        acdf = (
+            "which the multi-step inverse loss alone cannot see: retrain with `--objective "
+            "acdf` (multi-step inverse plus a latent forward model; see the README, 'When to "
+            "choose --objective acdf')."
+        )
+        if self.history_gain is None:
+            return (
+                f"{finding} If the environment's controllable dynamics are deterministic, "
+                f"the codes merge states with different futures, {acdf}"
+            )
+        if self.merges_states:
+            return (
+                f"{finding} The step before predicts more of them ({self._gain_text()}): "
+                f"the codes merge states with different futures, {acdf}"
+            )
+        return (
+            f"{finding} The step before predicts no more of them ({self._gain_text()}), so "
+            "the codes do not merge states: the spread is the environment's own "
+            "(stochastic dynamics) or codes that change at random on held-out frames. In "
+            "an environment with deterministic controllable dynamics it is the latter: "
+            "the encoder is wrong on part of the held-out run, often on exogenous noise "
+            "the training run never showed; train on more samples that show more of it "
+            "(runs with other seeds)."
+        )
+
+    def _gain_text(self) -> str:
+        return (
+            f"{100 * (self.history_gain or 0.0):+.1f}% of held-out transitions, threshold "
+            f"{100 * MIN_HISTORY_GAIN:.0f}%"
+        )
+
+
+class CodedSteps(NamedTuple):
+    """One-step transitions between codes, each with the index of the transition at the
+    step before it (-1 where that step was not counted: the start, a reset)."""
+
+    transitions: Transitions
+    previous: np.ndarray
+
+    @classmethod
+    def along(
+        cls, codes: np.ndarray, actions: np.ndarray, valid: np.ndarray | None = None
+    ) -> CodedSteps:
+        """The ``valid`` transitions of one trajectory: ``codes[T+1]``, ``actions[T]``."""
+        codes, actions = np.asarray(codes, np.int64), np.asarray(actions, np.int64)
+        if codes.ndim != 1 or len(codes) != len(actions) + 1:
+            raise ValueError(
+                f"the codes of a trajectory need codes[T+1] and actions[T], got shapes "
+                f"{codes.shape} and {actions.shape}"
+            )
+        mask = np.ones(len(actions), bool) if valid is None else np.asarray(valid, bool)
+        steps = np.flatnonzero(mask)
+        return cls.at(Transitions(codes[steps], actions[steps], codes[steps + 1]), steps)
+
+    @classmethod
+    def at(cls, transitions: Transitions, steps: np.ndarray) -> CodedSteps:
+        """``transitions`` taken at the increasing time ``steps``."""
+        steps = np.asarray(steps, np.int64)
+        if not len(steps):
+            return cls(transitions, np.zeros(0, np.int64))
+        position = np.minimum(np.searchsorted(steps, steps - 1), len(steps) - 1)
+        return cls(transitions, np.where(steps[position] == steps - 1, position, -1))
+
+
+def _first_per_group(groups: np.ndarray, *keys: np.ndarray) -> np.ndarray:
+    """Index of the first element of each group of ``groups`` when sorted by ``keys``
+    (``np.lexsort`` order: the last key is the primary one) within the group."""
+    order = np.lexsort((*keys, groups))
+    starts = np.r_[True, groups[order][1:] != groups[order][:-1]]
+    return order[starts]
+
+
+def _lookup(keys: np.ndarray, values: np.ndarray, query: np.ndarray, default: int) -> np.ndarray:
+    """``values`` at each ``query`` in the sorted unique ``keys``; ``default`` if absent."""
+    if not len(keys):
+        return np.full(np.shape(query), default, dtype=np.int64)
+    index = np.minimum(np.searchsorted(keys, query), len(keys) - 1)
+    return np.where(keys[index] == query, values[index], default)
+
+
+def history_gain(
+    fitted: CodedSteps, held_out: CodedSteps, n_actions: int, prior: float = HISTORY_PRIOR
+) -> float | None:
+    """How much better the step before predicts the held-out next codes.
+
+    The share of held-out transitions (those with a counted step before) whose next code
+    is the likeliest under ``P(c' | c_prev, a_prev, c, a)``, counted on ``fitted`` with
+    ``prior`` pseudo-transitions of ``P(c' | c, a)``, minus the share under
+    ``P(c' | c, a)`` alone. In a Markov latent MDP the step before adds nothing: about 0
+    for deterministic dynamics, below 0 for stochastic ones (the finer counts are
+    noisier). Codes that merge states with different futures score above 0. None when
+    no held-out transition has a step before.
+
+    Example:
+        >>> actions = np.zeros(400, dtype=np.int64)
+        >>> ring = np.arange(401) % 4                 # 0 -> 1 -> 2 -> 3 -> 0: Markov
+        >>> steps = CodedSteps.along(ring, actions)
+        >>> history_gain(steps, steps, n_actions=1)
+        0.0
+        >>> merged = np.array([0, 1, 1, 2])[ring]     # {1, 2} goes on to 1 or to 2
+        >>> steps = CodedSteps.along(merged, actions)
+        >>> round(history_gain(steps, steps, n_actions=1), 2)
+        0.25
+    """
+    held_before = held_out.previous >= 0
+    if not held_before.any():
+        return None
+    sets = [np.asarray(a, np.int64) for a in (*fitted.transitions, *held_out.transitions)]
+    used, labels = np.unique(np.concatenate([sets[i] for i in (0, 2, 3, 5)]), return_inverse=True)
+    now, later, held_now, held_later = np.split(
+        labels, np.cumsum([len(sets[i]) for i in (0, 2, 3)])
+    )
+    n = len(used)
+    pair, held_pair = now * n_actions + sets[1], held_now * n_actions + sets[4]
+    n_pairs = n * n_actions
+
+    # P(c' | c, a): each pair's likeliest next code and its share
+    triples, counts = np.unique(pair * n + later, return_counts=True)
+    pair_visits = np.bincount(pair, minlength=n_pairs)
+    top = _first_per_group(triples // n, triples % n, -counts)
+    top_pairs, top_next = triples[top] // n, triples[top] % n
+    top_share = counts[top] / pair_visits[top_pairs]
+
+    # P(c' | c_prev, a_prev, c, a): counts shrunk towards the pair's own shares
+    before = fitted.previous >= 0
+    context = pair[fitted.previous[before]] * n_pairs + pair[before]
+    seen, seen_counts = np.unique(context * n + later[before], return_counts=True)
+    seen_pair = (seen // n) % n_pairs
+    pair_share = _lookup(triples, counts, seen_pair * n + seen % n, 0) / pair_visits[seen_pair]
+    score = seen_counts + prior * pair_share
+    best = _first_per_group(seen // n, seen % n, -score)
+    contexts = seen[best] // n
+    own = np.searchsorted(top_pairs, contexts % n_pairs)  # the context's pair
+    keeps = score[best] >= prior * top_share[own]  # else the pair's likeliest next code
+    best_next = np.where(keeps, seen[best] % n, top_next[own])
+
+    query_pair = held_pair[held_before]
+    query_context = held_pair[held_out.previous[held_before]] * n_pairs + query_pair
+    alone = _lookup(top_pairs, top_next, query_pair, -1)
+    with_before = _lookup(contexts, best_next, query_context, -1)
+    with_before = np.where(with_before >= 0, with_before, alone)
+    truth = held_later[held_before]
+    return float(np.mean((with_before == truth).astype(float) - (alone == truth)))
 
 
 def markov_check(
@@ -113,6 +286,7 @@ def markov_check(
     valid: np.ndarray | None = None,
     min_count: int = 20,
     threshold: float = DETERMINISM_THRESHOLD,
+    fitted: CodedSteps | None = None,
 ) -> MarkovReport:
     """Check held-out codes for a non-Markov latent MDP.
 
@@ -125,37 +299,13 @@ def markov_check(
         valid: optional ``bool[T]``: transitions to count (e.g. not across resets).
         min_count: pairs seen fewer times are left out of the determinism figure.
         threshold: the determinism below which the report says "not Markov".
+        fitted: the training codes' transitions (:meth:`CodedSteps.along`), for
+            :func:`history_gain`: whether the spread comes from merged states.
     """
-    codes, actions = np.asarray(codes, np.int64), np.asarray(actions, np.int64)
-    if codes.ndim != 1 or len(codes) != len(actions) + 1:
-        raise ValueError(
-            f"markov_check needs codes[T+1] and actions[T], got shapes {codes.shape} and "
-            f"{actions.shape}"
-        )
-    if not 0.0 < threshold <= 1.0:
-        raise ValueError(f"threshold must be in (0, 1], got {threshold}")
-    mask = np.ones(len(actions), bool) if valid is None else np.asarray(valid, bool)
-    n_codes = int(codes.max()) + 1 if n_codes is None else n_codes
-    n_actions = int(actions.max()) + 1 if n_actions is None else n_actions
-    source, action, target = codes[:-1][mask], actions[mask], codes[1:][mask]
-    counts = np.zeros((n_codes, n_actions, n_codes), dtype=np.int64)
-    np.add.at(counts, (source, action, target), 1)
-    totals, tops = counts.sum(axis=2), counts.max(axis=2)
-    kept = totals >= min_count
-    counted = int(totals[kept].sum())
-    determinism = float(tops[kept].sum() / counted) if counted else 1.0  # markov: None
-    shares = np.divide(tops, totals, out=np.ones(totals.shape), where=totals > 0)
-    split = [
-        SplitPair(
-            code=int(c),
-            action=int(a),
-            count=int(totals[c, a]),
-            top_share=float(shares[c, a]),
-            successors={int(d): int(counts[c, a, d]) for d in np.flatnonzero(counts[c, a])},
-        )
-        for c, a in zip(*np.nonzero(kept & (shares < threshold)), strict=True)
-    ]
-    split.sort(key=lambda pair: (pair.top_share, -pair.count))
+    held = CodedSteps.along(codes, actions, valid)
+    source, action, target = held.transitions
+    n_codes = int(np.max(codes)) + 1 if n_codes is None else n_codes
+    n_actions = int(np.max(actions, initial=0)) + 1 if n_actions is None else n_actions
     forward_loss = None
     if forward_probs is not None:
         probs = np.asarray(forward_probs, dtype=np.float64)
@@ -165,6 +315,58 @@ def markov_check(
             )
         predicted = np.maximum(probs[source, action, target], FORWARD_FLOOR)
         forward_loss = float(-np.log(predicted).mean()) if len(predicted) else 0.0
+    return check_steps(held, n_actions, fitted, min_count, threshold, forward_loss)
+
+
+def merges_states(
+    determinism: float, gain: float | None, threshold: float = DETERMINISM_THRESHOLD
+) -> bool:
+    """Whether spread transitions (``determinism`` below ``threshold``) come from merged
+    states: the step before predicts them better (a :func:`history_gain` of at least
+    :data:`MIN_HISTORY_GAIN`; None: not measured). Stochastic dynamics and codes that
+    change at random gain nothing from it."""
+    return determinism < threshold and gain is not None and gain >= MIN_HISTORY_GAIN
+
+
+def check_steps(
+    held_out: CodedSteps,
+    n_actions: int,
+    fitted: CodedSteps | None = None,
+    min_count: int = 20,
+    threshold: float = DETERMINISM_THRESHOLD,
+    forward_loss: float | None = None,
+) -> MarkovReport:
+    """:func:`markov_check` on transitions already gathered (the trainer's held-out
+    block), counted by keys: memory follows the transitions, not the codebook's size."""
+    if not 0.0 < threshold <= 1.0:
+        raise ValueError(f"threshold must be in (0, 1], got {threshold}")
+    source, action, target = (np.asarray(a, np.int64) for a in held_out.transitions)
+    pair = source * n_actions + action
+    width = int(target.max(initial=0)) + 1
+    triples, counts = np.unique(pair * width + target, return_counts=True)
+    pairs, totals = np.unique(pair, return_counts=True)
+    top = _first_per_group(triples // width, -counts)
+    tops = counts[top]  # one per pair, in the order of ``pairs``
+    kept = totals >= min_count
+    counted = int(totals[kept].sum())
+    determinism = float(tops[kept].sum() / counted) if counted else 1.0  # markov: None
+    shares = tops / totals
+    split = []
+    for index in np.flatnonzero(kept & (shares < threshold)):
+        own = triples // width == pairs[index]
+        split.append(
+            SplitPair(
+                code=int(pairs[index] // n_actions),
+                action=int(pairs[index] % n_actions),
+                count=int(totals[index]),
+                top_share=float(shares[index]),
+                successors=dict(
+                    zip((triples[own] % width).tolist(), counts[own].tolist(), strict=True)
+                ),
+            )
+        )
+    split.sort(key=lambda p: (p.top_share, -p.count))
+    gain = None if fitted is None else history_gain(fitted, held_out, n_actions)
     return MarkovReport(
         determinism=determinism,
         transitions=counted,
@@ -173,4 +375,5 @@ def markov_check(
         markov=determinism >= threshold if counted else None,
         threshold=threshold,
         min_count=min_count,
+        history_gain=gain,
     )

@@ -25,7 +25,7 @@ from acstate_wrapper.exact_losses import (
     stationary_distribution,
     verdict,
 )
-from acstate_wrapper.markov_check import markov_check
+from acstate_wrapper.markov_check import MIN_HISTORY_GAIN, CodedSteps, history_gain, markov_check
 from acstate_wrapper.metrics import tabular_inverse_loss
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.planning.latent_mdp import LatentMDP
@@ -306,3 +306,41 @@ def test_markov_check_says_when_it_cannot_tell():
     assert report.markov is None and report.transitions == 0
     assert "could not tell" in report.message() and "20 times" in report.message()
     assert markov_check(codes, np.zeros(40, dtype=np.int64), min_count=2).markov
+
+
+def _slippery_ring(steps, seed=0):
+    """A 6-state ring: action 0 moves on (or slips and stays, 30%), action 1 moves back."""
+    rng = np.random.default_rng(seed)
+    states, actions = [0], rng.integers(2, size=steps)
+    for a in actions:
+        move = (1 if a == 0 else -1) if rng.random() > 0.3 else 0
+        states.append((states[-1] + move) % 6)
+    return np.array(states), actions
+
+
+def test_markov_check_tells_merged_states_from_stochastic_dynamics():
+    states, actions = _slippery_ring(6000)
+    fitted = CodedSteps.along(states[:4001], actions[:4000])
+    truth = markov_check(states[4000:], actions[4000:], fitted=fitted)
+    assert truth.markov is False  # slips spread the next codes
+    assert not truth.merges_states and truth.history_gain < MIN_HISTORY_GAIN
+    assert "predicts no more of them" in truth.message()
+    assert "--objective acdf" not in truth.message()
+    merged = np.array([0, 1, 2, 0, 4, 5])[states]  # 0 and 3: next codes 1 or 4 by history
+    report = markov_check(
+        merged[4000:], actions[4000:], fitted=CodedSteps.along(merged[:4001], actions[:4000])
+    )
+    assert report.merges_states and report.history_gain > 0.05
+    assert "predicts more of them" in report.message() and "--objective acdf" in report.message()
+
+
+def test_history_gain_counts_only_transitions_with_a_step_before():
+    states, actions = _walk(CONSTRUCTIONS["periodic"](), 2000, seed=2)
+    tied = np.array([0, 1, 1, 2, 2])[states]  # AC-State's tie: {1, 2} and {3, 4} merged
+    steps = CodedSteps.along(tied, actions)
+    assert history_gain(steps, steps, n_actions=2) > MIN_HISTORY_GAIN
+    valid = np.ones(2000, bool)
+    valid[1::2] = False  # no transition has its step before counted
+    assert history_gain(steps, CodedSteps.along(tied, actions, valid), 2) is None
+    with pytest.raises(ValueError, match=r"codes\[T\+1\] and actions\[T\]"):
+        CodedSteps.along(tied[:-1], actions)

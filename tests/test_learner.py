@@ -310,6 +310,12 @@ def test_diagnosis_problems_from_hand_values():
     doubtful = dataclasses.replace(scored, block_agreement=0.8, head_loss=1.2, seed_agreement=0.1)
     assert list(doubtful.problems_by_kind) == ["blocks", "counted", "seeds"]
     assert doubtful.as_dict()["counted_gap"] == pytest.approx(0.9)
+    # transitions spread over next codes: stochastic dynamics unless the step before helps
+    stochastic = dataclasses.replace(scored, determinism=0.7, history_gain=-0.01)
+    assert stochastic.problems == []
+    merged = dataclasses.replace(stochastic, history_gain=0.08)
+    assert list(merged.problems_by_kind) == ["markov"]
+    assert "not Markov" in merged.problems[0] and "8.0% more" in merged.problems[0]
 
 
 def last_action_trajectory(steps: int = 3000, n_actions: int = 4, seed: int = 0) -> Trajectory:

@@ -26,7 +26,7 @@ from acstate_wrapper.data import Trajectory, collect_random
 from acstate_wrapper.ground_truth import GroundTruth, ground_truth_of
 from acstate_wrapper.jobs.plots import plot_code_map, plot_cooccurrence
 from acstate_wrapper.jobs.reports import DiscoveryReport, discovery_markdown, run_record
-from acstate_wrapper.markov_check import markov_check
+from acstate_wrapper.markov_check import CodedSteps, markov_check
 from acstate_wrapper.metrics import (
     DiscoveryMetrics,
     code_to_endo,
@@ -130,7 +130,8 @@ def markov_summary(
 ) -> dict[str, Any]:
     """Whether the codes' latent MDP looks Markov on held-out data (no ground truth used):
     the held-out transitions against the forward model counted on the training codes,
-    with a message that suggests ``--objective acdf`` when it does not."""
+    and whether the step before predicts them better than the training codes' counted
+    MDP does, with a message that suggests ``--objective acdf`` when it does not."""
     forward = LatentMDP.from_codes(
         train_codes, train_traj.actions, model.n_codes, train_traj.n_actions
     ).transition_probs()
@@ -141,6 +142,7 @@ def markov_summary(
         test_traj.n_actions,
         forward_probs=forward,
         valid=test_traj.horizon > 0,
+        fitted=CodedSteps.along(train_codes, train_traj.actions, train_traj.horizon > 0),
     )
     return {**dataclasses.asdict(found), "message": found.message()}
 

@@ -209,6 +209,17 @@ def diagnosis_figures(diagnosis: dict[str, Any]) -> str:
             f"{diagnosis['counted_loss']:.3f} nats"
             + ("" if head is None else f", of the inverse head {head:.3f}")
         )
+    if diagnosis.get("determinism") is not None:
+        gain = diagnosis.get("history_gain")
+        figures.append(
+            "held-out block's one-step transitions to their (code, action) pair's likeliest "
+            f"next code {100 * diagnosis['determinism']:.1f}%"
+            + (
+                ""
+                if gain is None
+                else f", more of them predicted from the step before {100 * gain:+.1f}%"
+            )
+        )
     if diagnosis.get("seed_agreement") is not None:
         figures.append(
             f"adjusted Rand index with another seed's held-out codes "

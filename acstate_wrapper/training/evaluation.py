@@ -35,6 +35,7 @@ from acstate_wrapper.code_consistency import (
     counted_inverse_loss,
 )
 from acstate_wrapper.data import eligible_steps
+from acstate_wrapper.markov_check import CodedSteps, check_steps, merges_states
 from acstate_wrapper.nn.model import ACStateModel
 from acstate_wrapper.training.objectives import ObjectiveSpec, encode_pair, per_token_nll
 from acstate_wrapper.training.pairs import PairSource
@@ -85,6 +86,15 @@ class TrainDiagnosis:
         seed_agreement: the adjusted Rand index between the held-out codes of this model
             and of one trained with another seed (None unless asked for: it costs a
             second training; see ``discover(agreement_seeds=2)``).
+        determinism: the held-out block's share of one-step transitions that go to their
+            (code, action) pair's likeliest next code
+            (:func:`~acstate_wrapper.markov_check.check_steps`; None before the codebook
+            starts, or when no pair was seen often enough to tell).
+        history_gain: how much better the step before predicts the held-out next codes
+            (:func:`~acstate_wrapper.markov_check.history_gain`, counted on the training
+            block); with ``determinism`` below the Markov check's threshold, whether
+            the spread comes from merged states
+            (:func:`~acstate_wrapper.markov_check.merges_states`).
     """
 
     short_horizon_loss: float | None
@@ -95,6 +105,8 @@ class TrainDiagnosis:
     counted_loss: float | None = None
     head_loss: float | None = None
     seed_agreement: float | None = None
+    determinism: float | None = None
+    history_gain: float | None = None
 
     @property
     def problems(self) -> list[str]:
@@ -104,9 +116,10 @@ class TrainDiagnosis:
     @property
     def problems_by_kind(self) -> dict[str, str]:
         """:attr:`problems` keyed by kind: ``"chance"``, ``"gate"``, ``"memorised"``,
-        ``"blocks"``, ``"counted"``, ``"seeds"``."""
+        ``"blocks"``, ``"counted"``, ``"markov"``, ``"seeds"``."""
         loss, chance, gap = self.short_horizon_loss, self.chance_loss, self.counted_gap
         agreement, seeds, gate = self.block_agreement, self.seed_agreement, self.gate_weight
+        determinism, gain = self.determinism, self.history_gain
         checks: list[tuple[str, bool, Callable[[], str]]] = [
             (
                 "chance",
@@ -155,6 +168,18 @@ class TrainDiagnosis:
                     f"predicts {self.counted_loss:.3f}): training has not settled (train "
                     "longer), the head has memorised the training block, or the codes are too "
                     "many for the samples to count"
+                ),
+            ),
+            (
+                "markov",
+                determinism is not None and merges_states(determinism, gain),
+                lambda: (
+                    "the codes' latent MDP is not Markov on the held-out block: "
+                    f"{100 * determinism:.1f}% of its one-step transitions go to their "
+                    "(code, action) pair's likeliest next code, and the step before "
+                    f"predicts {100 * (gain or 0.0):.1f}% more of them, so codes merge states "
+                    "with different futures; retrain with `--objective acdf` or collect "
+                    "more samples"
                 ),
             ),
             (
@@ -338,9 +363,16 @@ def diagnose(
         return diagnosis
     fitted, _ = one_step_codes(model, train_pairs)
     held_out, head_loss = one_step_codes(model, val_probe.pairs)
+    markov = check_steps(
+        CodedSteps.at(held_out, eligible_steps(val_probe.pairs.part)),
+        n_actions,
+        fitted=CodedSteps.at(fitted, eligible_steps(train_pairs.part)),
+    )
     return replace(
         diagnosis,
         block_agreement=block_agreement(fitted, held_out, n_actions),
         counted_loss=counted_inverse_loss(fitted, held_out, n_actions),
         head_loss=head_loss if trains_inverse else None,
+        determinism=None if markov.markov is None else markov.determinism,
+        history_gain=markov.history_gain,
     )
