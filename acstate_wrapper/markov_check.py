@@ -200,8 +200,8 @@ def _first_per_group(groups: np.ndarray, *keys: np.ndarray) -> np.ndarray:
     """Index of the first element of each group of ``groups`` when sorted by ``keys``
     (``np.lexsort`` order: the last key is the primary one) within the group."""
     order = np.lexsort((*keys, groups))
-    starts = np.r_[True, groups[order][1:] != groups[order][:-1]]
-    return order[starts]
+    starts = np.r_[len(order) > 0, groups[order][1:] != groups[order][:-1]]
+    return order[starts[: len(order)]]
 
 
 def _lookup(keys: np.ndarray, values: np.ndarray, query: np.ndarray, default: int) -> np.ndarray:

@@ -342,5 +342,8 @@ def test_history_gain_counts_only_transitions_with_a_step_before():
     valid = np.ones(2000, bool)
     valid[1::2] = False  # no transition has its step before counted
     assert history_gain(steps, CodedSteps.along(tied, actions, valid), 2) is None
+    # training codes with no step before anything: the pair alone predicts, no gain
+    lonely = CodedSteps.along(tied, actions, valid)
+    assert history_gain(lonely, steps, n_actions=2) == 0.0
     with pytest.raises(ValueError, match=r"codes\[T\+1\] and actions\[T\]"):
         CodedSteps.along(tied[:-1], actions)
