@@ -131,7 +131,8 @@ def markov_summary(
     """Whether the codes' latent MDP looks Markov on held-out data (no ground truth used):
     the held-out transitions against the forward model counted on the training codes,
     and whether the step before predicts them better than the training codes' counted
-    MDP does, with a message that suggests ``--objective acdf`` when it does not."""
+    MDP does, with a message that suggests ``--objective acdf`` where codes merge states
+    and more varied data where they change at random."""
     forward = LatentMDP.from_codes(
         train_codes, train_traj.actions, model.n_codes, train_traj.n_actions
     ).transition_probs()
