@@ -120,13 +120,17 @@ class _CountedBlocks:
         return (now * self.n_actions + actions) * self.n_codes + later
 
 
+def lookup(keys: np.ndarray, values: np.ndarray, query: np.ndarray, default: int) -> np.ndarray:
+    """``values`` at each ``query`` in the sorted unique ``keys``; ``default`` if absent."""
+    if not len(keys):
+        return np.full(np.shape(query), default, dtype=np.int64)
+    index = np.minimum(np.searchsorted(keys, query), len(keys) - 1)
+    return np.where(keys[index] == query, values[index], default)
+
+
 def _count_of(keys: np.ndarray, query: np.ndarray) -> np.ndarray:
     """How often each ``query`` key occurs in ``keys``."""
-    unique, counts = np.unique(keys, return_counts=True)
-    if not len(unique):
-        return np.zeros(np.shape(query), dtype=np.int64)
-    index = np.minimum(np.searchsorted(unique, query), len(unique) - 1)
-    return np.where(unique[index] == query, counts[index], 0)
+    return lookup(*np.unique(keys, return_counts=True), query, 0)
 
 
 def transition_overlap(fitted: Transitions, held_out: Transitions, n_actions: int) -> float:

@@ -30,7 +30,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from acstate_wrapper.code_consistency import Transitions
+from acstate_wrapper.code_consistency import Transitions, lookup
 
 DETERMINISM_THRESHOLD = 0.95
 """Below this share of held-out transitions following their pair's likeliest successor,
@@ -204,12 +204,22 @@ def _first_per_group(groups: np.ndarray, *keys: np.ndarray) -> np.ndarray:
     return order[starts[: len(order)]]
 
 
-def _lookup(keys: np.ndarray, values: np.ndarray, query: np.ndarray, default: int) -> np.ndarray:
-    """``values`` at each ``query`` in the sorted unique ``keys``; ``default`` if absent."""
-    if not len(keys):
-        return np.full(np.shape(query), default, dtype=np.int64)
-    index = np.minimum(np.searchsorted(keys, query), len(keys) - 1)
-    return np.where(keys[index] == query, values[index], default)
+class Successors(NamedTuple):
+    """Counted next codes of ``(code, action)`` pairs (keys ``pair * width + next``)."""
+
+    triples: np.ndarray
+    counts: np.ndarray
+    pairs: np.ndarray  # each pair seen, sorted
+    totals: np.ndarray  # its visits
+    likeliest: np.ndarray  # its most frequent next code (the smallest on a tie)
+    top_counts: np.ndarray  # that code's count
+
+    @classmethod
+    def count(cls, pair: np.ndarray, later: np.ndarray, width: int) -> Successors:
+        triples, counts = np.unique(pair * width + later, return_counts=True)
+        pairs, totals = np.unique(pair, return_counts=True)
+        top = _first_per_group(triples // width, triples % width, -counts)
+        return cls(triples, counts, pairs, totals, triples[top] % width, counts[top])
 
 
 def history_gain(
@@ -249,18 +259,18 @@ def history_gain(
     n_pairs = n * n_actions
 
     # P(c' | c, a): each pair's likeliest next code and its share
-    triples, counts = np.unique(pair * n + later, return_counts=True)
+    alone_counts = Successors.count(pair, later, n)
+    triples, counts = alone_counts.triples, alone_counts.counts
     pair_visits = np.bincount(pair, minlength=n_pairs)
-    top = _first_per_group(triples // n, triples % n, -counts)
-    top_pairs, top_next = triples[top] // n, triples[top] % n
-    top_share = counts[top] / pair_visits[top_pairs]
+    top_pairs, top_next = alone_counts.pairs, alone_counts.likeliest
+    top_share = alone_counts.top_counts / alone_counts.totals
 
     # P(c' | c_prev, a_prev, c, a): counts shrunk towards the pair's own shares
     before = fitted.previous >= 0
     context = pair[fitted.previous[before]] * n_pairs + pair[before]
     seen, seen_counts = np.unique(context * n + later[before], return_counts=True)
     seen_pair = (seen // n) % n_pairs
-    pair_share = _lookup(triples, counts, seen_pair * n + seen % n, 0) / pair_visits[seen_pair]
+    pair_share = lookup(triples, counts, seen_pair * n + seen % n, 0) / pair_visits[seen_pair]
     score = seen_counts + prior * pair_share
     best = _first_per_group(seen // n, seen % n, -score)
     contexts = seen[best] // n
@@ -270,8 +280,8 @@ def history_gain(
 
     query_pair = held_pair[held_before]
     query_context = held_pair[held_out.previous[held_before]] * n_pairs + query_pair
-    alone = _lookup(top_pairs, top_next, query_pair, -1)
-    with_before = _lookup(contexts, best_next, query_context, -1)
+    alone = lookup(top_pairs, top_next, query_pair, -1)
+    with_before = lookup(contexts, best_next, query_context, -1)
     with_before = np.where(with_before >= 0, with_before, alone)
     truth = held_later[held_before]
     return float(np.mean((with_before == truth).astype(float) - (alone == truth)))
@@ -343,17 +353,16 @@ def check_steps(
     source, action, target = (np.asarray(a, np.int64) for a in held_out.transitions)
     pair = source * n_actions + action
     width = int(target.max(initial=0)) + 1
-    triples, counts = np.unique(pair * width + target, return_counts=True)
-    pairs, totals = np.unique(pair, return_counts=True)
-    top = _first_per_group(triples // width, -counts)
-    tops = counts[top]  # one per pair, in the order of ``pairs``
+    found = Successors.count(pair, target, width)
+    pairs, totals = found.pairs, found.totals
     kept = totals >= min_count
     counted = int(totals[kept].sum())
-    determinism = float(tops[kept].sum() / counted) if counted else 1.0  # markov: None
-    shares = tops / totals
+    determinism = float(found.top_counts[kept].sum() / counted) if counted else 1.0
+    shares = found.top_counts / totals
+    triple_pairs = found.triples // width
     split = []
     for index in np.flatnonzero(kept & (shares < threshold)):
-        own = triples // width == pairs[index]
+        own = triple_pairs == pairs[index]
         split.append(
             SplitPair(
                 code=int(pairs[index] // n_actions),
@@ -361,7 +370,11 @@ def check_steps(
                 count=int(totals[index]),
                 top_share=float(shares[index]),
                 successors=dict(
-                    zip((triples[own] % width).tolist(), counts[own].tolist(), strict=True)
+                    zip(
+                        (found.triples[own] % width).tolist(),
+                        found.counts[own].tolist(),
+                        strict=True,
+                    )
                 ),
             )
         )
