@@ -267,6 +267,7 @@ def discover(args: argparse.Namespace) -> None:
             dataset=args.dataset,
             callbacks=callbacks,
             agreement_seeds=args.agreement_seeds,
+            reseed=not args.no_reseed,
         )
     print(
         f"{report.objective} on {name} {json.dumps(report.env_kwargs)}, {report.samples} samples\n"
@@ -303,12 +304,14 @@ def evaluate(args: argparse.Namespace) -> None:
             f"the encoder expects observations of shape {model.config.obs_shape}, {env_id} with "
             f"{kwargs} gives {env.observation_space.shape}; pass the env kwargs it was trained with"
         )
-    mapping = collect_random(env, args.samples, seed=args.seed, progress=not args.quiet)
+    reseed, progress = not args.no_reseed, not args.quiet
+    mapping = collect_random(env, args.samples, args.seed, progress, reseed=reseed)
     test = collect_random(
         make_env(env_id, kwargs),
         args.samples,
         seed=args.seed + HELD_OUT_SEED_OFFSET,
-        progress=not args.quiet,
+        progress=progress,
+        reseed=reseed,
     )
     metrics, _, _, _ = score(model, mapping, test, env)
     if metrics is None:
@@ -412,6 +415,16 @@ def _add_env_arguments(
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
+def _add_reseed_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--no-reseed",
+        action="store_true",
+        help="collect each run under its one seed (default: 16 parts of each run start from "
+        "seeds of their own, so exogenous noise drawn per seeded reset varies); for an env "
+        "whose controllable layout follows the reset seed",
+    )
+
+
 def _add_tensorboard_argument(parser: argparse.ArgumentParser, what: str) -> None:
     parser.add_argument(
         "--tensorboard",
@@ -511,6 +524,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_tensorboard_argument(d, "the training curves (losses, codes used, perplexity)")
     _add_env_arguments(d, None, "random seed (default 0, or the --config file's seed)")
+    _add_reseed_argument(d)
 
     e = _command(commands, "evaluate", evaluate)
     e.add_argument("encoder", help="the encoder/ folder written by acstate discover")
@@ -519,6 +533,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.add_argument("--samples", type=samples, default=3000, help="steps of each trajectory")
     _add_env_arguments(e)
+    _add_reseed_argument(e)
 
     x = _command(commands, "explore", explore)
     x.add_argument(

@@ -392,12 +392,24 @@ def discrete_action_count(space: gym.Space, what: str = "AC-State") -> int:
     return int(space.n)
 
 
+RESEEDED_RUNS = 16
+"""Parts of a :func:`collect_random` run that start from seeds of their own. Not every
+episode: a reseed restarts every noise process with the agent, and one that starts from
+a fixed state (a panel's copies of the env start where the agent does) then follows the
+time since the reset, and so the agent's state in short episodes. Measured (20,000
+steps, seed 0, one torch thread): FrozenLakeOverlay 98.50% held-out accuracy and DDE
+9.29% with one seed per run, 99.73% and 5.03% reseeding every episode, 99.97% and 0.31%
+in 16 parts; FrozenLakePanel 11 codes for 11 states with one seed, 13 reseeding every
+episode, 11 in 16 parts."""
+
+
 def collect_random(
     env: gym.Env,
     n_steps: int,
     seed: int | None = None,
     progress: bool = True,
     policy: Callable[[np.ndarray, np.random.Generator], int] | None = None,
+    reseed: bool = True,
 ) -> Trajectory:
     """Run one long trajectory of ``n_steps`` uniformly random actions.
 
@@ -405,6 +417,15 @@ def collect_random(
     never cross the reset. ``info["endo_state"]`` and ``info["exo_state"]`` are kept when
     the env provides them. A custom ``policy(obs, rng) -> action`` may replace the uniform
     one; its actions are then not marked random.
+
+    With ``reseed`` (the default) the run is cut into :data:`RESEEDED_RUNS` parts, each
+    started from its own seed drawn from ``seed``'s stream, as the sub-envs of a vector
+    env are seeded: the first episode end after every ``n_steps // RESEEDED_RUNS`` steps
+    resets with a fresh seed, the others with none (the noise keeps running). An
+    exogenous process whose parameters are drawn once per seeded reset (an overlay's
+    colours, a background video) then takes several values across the data instead of
+    one for the whole run, which an encoder would take as fixed and fail on a fresh run.
+    Pass ``reseed=False`` for an env whose controllable layout follows the reset seed.
     """
     n_actions = discrete_action_count(env.action_space)
     if n_steps < 1:
@@ -413,14 +434,23 @@ def collect_random(
     # with SeedSequence(s), so default_rng(s) here would replay the env's own draws as
     # actions (exogenous agents would copy the controlled action). A spawned child
     # sequence is independent of its parent.
-    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+    # The episode seeds come from a second child (spawn key (1,)), so the actions are
+    # the same with and without reseeding.
+    action_stream, episode_stream = np.random.SeedSequence(seed).spawn(2)
+    rng = np.random.default_rng(action_stream)
+    episode_seeds = np.random.default_rng(episode_stream)
+    part = max(1, n_steps // RESEEDED_RUNS) if reseed else n_steps + 1
     obs, info = env.reset(seed=seed)
     recorder = TrajectoryRecorder(obs, info, n_steps, n_actions)
-    for _ in tqdm(range(n_steps), desc="collecting", disable=not progress, leave=False):
+    part_start = 0
+    for t in tqdm(range(1, n_steps + 1), desc="collecting", disable=not progress, leave=False):
         action = int(rng.integers(n_actions)) if policy is None else int(policy(obs, rng))
         obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
-            obs, info = env.reset()
+            next_seed = None
+            if t - part_start >= part:
+                next_seed, part_start = int(episode_seeds.integers(2**31)), t
+            obs, info = env.reset(seed=next_seed)
         recorder.add(action, policy is None, obs, info, episode_start=terminated or truncated)
     recorder.close_episodes()
     return recorder.trajectory()

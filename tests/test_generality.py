@@ -181,12 +181,13 @@ def test_a_continuous_action_space_fails_early_naming_the_wrapper(tmp_path):
 # ------------------------------------------------------------ the default on an overlay
 def test_the_default_configuration_mostly_recovers_a_small_overlay_case():
     """FrozenLake at 24x24 px under the suite's three translucent moving blocks, which
-    cross the agent's own cells, 10,000 samples, the default ``TrainConfig``. Measured:
-    97.30% held-out accuracy on these 2,000 steps, 16 codes for 11 states, the same on one
-    and two threads, 60-85 s (seed 1, 3,000 held-out steps: 99.80%, 17 codes). That is
-    short of full recovery (the extra codes are states split by the blocks), so this
-    guards the part that works: the agent found under the blocks, and the codebook's 128
-    codes merged to near one per state."""
+    cross the agent's own cells, 10,000 samples, the default ``TrainConfig``, episodes
+    reseeded (so the blocks' colours vary). Measured: 98.65% held-out accuracy on these
+    2,000 steps and 13 codes for 11 states on one torch thread (56 s), 99.05% and 19 codes
+    on two (seed 1, 3,000 held-out steps, one thread: 99.37%, 23 codes). That is short of
+    full recovery (the extra codes are states split by the blocks), so this guards the
+    part that works: the agent found under the blocks, and the codebook merged to near
+    one code per state."""
     env, trajectory, held_out = collect_runs(
         "ExoEnvs/FrozenLakeOverlay-v0", {"size": 24}, 10_000, 2_000, seed=0, progress=False
     )

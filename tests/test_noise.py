@@ -141,6 +141,29 @@ def test_panel_never_steps_the_agent_env_with_a_copy_action():
     assert agreement < 0.4
 
 
+def test_collection_reseeds_each_part_of_a_run_so_noise_drawn_per_reset_varies():
+    from acstate_wrapper.data import RESEEDED_RUNS, collect_random
+
+    def episode_colours(reseed: bool) -> tuple[list[frozenset], np.ndarray]:
+        env = Overlay(gym.wrappers.TimeLimit(SpyFrames(), max_episode_steps=10), num_sprites=2)
+        steps = 20 * RESEEDED_RUNS  # parts of 20 steps: every second episode reseeded
+        trajectory = collect_random(env, steps, seed=3, progress=False, reseed=reseed)
+        plain = {(30, 30, 30), (255, 255, 255)}  # the floor and the agent
+        return [
+            frozenset(map(tuple, np.unique(frame.reshape(-1, 3), axis=0))) - plain
+            for frame in trajectory.observations[:-1:10]  # every episode's first frame
+        ], trajectory.actions
+
+    reseeded, actions = episode_colours(reseed=True)
+    one_seed, same_actions = episode_colours(reseed=False)
+    assert len(set(one_seed)) == 1  # the colours are drawn once per seeded reset ...
+    assert reseeded[0::2] == reseeded[1::2]  # ... kept by an unseeded reset ...
+    assert len(set(reseeded)) == RESEEDED_RUNS  # ... and drawn afresh for every part
+    assert reseeded[0] == one_seed[0]  # the first part is the seed's own
+    np.testing.assert_array_equal(actions, same_actions)  # the actions do not change
+    assert episode_colours(reseed=True)[0] == reseeded  # and the seeds are the run's
+
+
 def test_shift_moves_changes_and_removes_the_noise():
     def after_shift(mode: str | None) -> np.ndarray:
         base = Overlay(SpyFrames(), num_sprites=4)

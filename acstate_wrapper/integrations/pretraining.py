@@ -38,6 +38,7 @@ def pretrain_encoder(
     seed: int = 0,
     save_dir: PathLike | None = None,
     progress: bool = True,
+    reseed: bool = True,
 ) -> Path:
     """Collect ``n_steps`` uniformly random steps in a copy of ``env``, train, save.
 
@@ -52,6 +53,9 @@ def pretrain_encoder(
         save_dir: folder for the checkpoint; None makes a new temporary folder (kept, so
             that pickled or subprocess copies of a wrapper can reload it).
         progress: show progress bars for collection and training.
+        reseed: start parts of the run from seeds of their own (see
+            :func:`~acstate_wrapper.data.collect_random`); False for an env whose
+            controllable layout follows the reset seed.
 
     Returns:
         The checkpoint folder (see :func:`acstate_wrapper.checkpoint.save_model`); its
@@ -75,7 +79,7 @@ def pretrain_encoder(
     config = config or TrainConfig()
     twin = _env_copy(env)
     try:
-        trajectory = collect_random(twin, n_steps, seed=seed, progress=progress)
+        trajectory = collect_random(twin, n_steps, seed=seed, progress=progress, reseed=reseed)
     finally:
         twin.close()
     trajectory = _in_space_dtype(trajectory, env.observation_space)
@@ -91,6 +95,7 @@ def pretrain_encoder(
                     "env_id": env.spec.id if env.spec is not None else None,
                     "n_steps": n_steps,
                     "seed": seed,
+                    "reseed": reseed,
                     "train_config": dataclasses.asdict(config),
                     "best_step": result.best_step,
                     "memorised": result.memorised,

@@ -107,16 +107,19 @@ def collect_runs(
     eval_samples: int,
     seed: int,
     progress: bool = True,
+    reseed: bool = True,
 ) -> tuple[gym.Env, Trajectory, Trajectory]:
     """The env, a random-policy training trajectory of ``samples`` steps, and a held-out
-    one of ``eval_samples`` steps from another seed (fresh exogenous noise)."""
+    one of ``eval_samples`` steps from another seed (fresh exogenous noise); ``reseed``:
+    see :func:`~acstate_wrapper.data.collect_random`."""
     env = make_env(env_id, env_kwargs)
-    trajectory = collect_random(env, samples, seed=seed, progress=progress)
+    trajectory = collect_random(env, samples, seed=seed, progress=progress, reseed=reseed)
     held_out = collect_random(
         make_env(env_id, env_kwargs),
         eval_samples,
         seed=seed + HELD_OUT_SEED_OFFSET,
         progress=progress,
+        reseed=reseed,
     )
     return env, trajectory, held_out
 
@@ -231,6 +234,7 @@ def discover(
     dataset: str | Path | None = None,
     callbacks: Sequence[RecordCallback] = (),
     agreement_seeds: int = 1,
+    reseed: bool = True,
 ) -> tuple[ACStateModel, DiscoveryReport]:
     """Collect, train and evaluate on a fresh held-out trajectory; write results to ``out``.
 
@@ -247,6 +251,10 @@ def discover(
     ``agreement_seeds=2`` (or more) trains one more model per extra seed on the same data
     and reports, in the diagnosis, the least adjusted Rand index between their held-out
     codes and the first model's (``seed_agreement``); it costs those trainings.
+
+    ``reseed=False`` collects each run under its one seed (see
+    :func:`~acstate_wrapper.data.collect_random`): for an env whose controllable layout
+    follows the reset seed.
     """
     agreement_seeds = check_int(agreement_seeds, "agreement_seeds", 1)
     env_kwargs = dict(env_kwargs or {})
@@ -257,7 +265,7 @@ def discover(
     start = time.perf_counter()
     if dataset is None:
         env, trajectory, held_out = collect_runs(
-            env_id, env_kwargs, samples, eval_samples, seed, progress
+            env_id, env_kwargs, samples, eval_samples, seed, progress, reseed
         )
     else:
         env, trajectory, held_out = dataset_runs(dataset, env_id, env_kwargs)
@@ -282,6 +290,7 @@ def discover(
         env_kwargs=env_kwargs,
         samples=samples,
         seed=seed,
+        reseed=reseed and dataset is None,
         objective=config.objective,
         metrics=metrics,
         train_metrics=train_metrics,

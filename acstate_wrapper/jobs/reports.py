@@ -84,6 +84,9 @@ class DiscoveryReport:
     """The capacity chosen from the data: ``size`` (codes the codebook grew to) and
     ``codes_before_merge`` / ``codes_after_merge`` (the final merge test's) and
     ``codes_after_lumpability`` (after undoing the merges counted transitions contradict)."""
+    reseed: bool = True
+    """Whether parts of each collected run started from seeds of their own
+    (:func:`~acstate_wrapper.data.collect_random`); False for a dataset."""
     warm_up_restarted_at: int | None = None
     """The step at which the warm-up, still at chance, restarted narrow
     (``TrainConfig.narrow_restart``); None where it did not."""
