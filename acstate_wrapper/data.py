@@ -439,7 +439,7 @@ def collect_random(
     action_stream, episode_stream = np.random.SeedSequence(seed).spawn(2)
     rng = np.random.default_rng(action_stream)
     episode_seeds = np.random.default_rng(episode_stream)
-    part = max(1, n_steps // RESEEDED_RUNS) if reseed else n_steps + 1
+    part = max(1, n_steps // RESEEDED_RUNS)
     obs, info = env.reset(seed=seed)
     recorder = TrajectoryRecorder(obs, info, n_steps, n_actions)
     part_start = 0
@@ -448,7 +448,7 @@ def collect_random(
         obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
             next_seed = None
-            if t - part_start >= part:
+            if reseed and t - part_start >= part:
                 next_seed, part_start = int(episode_seeds.integers(2**31)), t
             obs, info = env.reset(seed=next_seed)
         recorder.add(action, policy is None, obs, info, episode_start=terminated or truncated)
