@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -25,7 +26,7 @@ from acstate_wrapper.training.parsimony import (
     choose_merges,
     merge_indistinguishable,
 )
-from acstate_wrapper.training.trainer import TrainConfig, train
+from acstate_wrapper.training.trainer import TrainConfig, TrainResult, train
 
 
 def noisy_line(n_states: int, steps: int, seed: int = 0) -> Trajectory:
@@ -58,11 +59,17 @@ def six_states() -> Trajectory:
     return noisy_line(6, 2500)
 
 
-def test_codes_of_one_state_merge(six_states: Trajectory) -> None:
+@pytest.fixture(scope="module")
+def unmerged(six_states: Trajectory) -> TrainResult:
+    """64 codes for the six states, the merge test off (tests merge copies of its model)."""
+    return train(six_states, line_config(64, merge_codes=False, steps=1500), progress=False)
+
+
+def test_codes_of_one_state_merge(six_states: Trajectory, unmerged: TrainResult) -> None:
     """64 codes for 6 states: k-means splits each state by the noise; the merge test
     merges most of the splits (never two states), and without it they all stay."""
     merged = train(six_states, line_config(64, steps=1500), progress=False)
-    split = train(six_states, line_config(64, merge_codes=False, steps=1500), progress=False)
+    split = unmerged
     merged_codes = merged.model.encode(six_states.observations)
     split_codes = split.model.encode(six_states.observations)
     assert merged.merge is not None and merged.merge.codes_after < merged.merge.codes_before
@@ -190,19 +197,44 @@ def test_shared_contexts_are_counted_on_the_triples() -> None:
     assert other.overall > 0.9  # a head that cannot guess: all the information is lost
 
 
-def test_merges_that_cost_too_much_together_are_undone(six_states, monkeypatch) -> None:
-    """The bound on all rounds together: a round that passes it is undone whole (the
-    codes and the quantizer's aliases as before it), and merging stops."""
-    split = train(six_states, line_config(64, merge_codes=False, steps=1500), progress=False)
+def test_merges_that_cost_too_much_together_are_undone(
+    six_states: Trajectory, unmerged: TrainResult, monkeypatch
+) -> None:
+    """The bound on all rounds together: where even a round's surest merge passes it,
+    nothing of the round is kept (the codes and the quantizer's aliases as before it),
+    merging stops and the report says the bound stopped it."""
     training, held_out = six_states.split(0.2, 1)
-    state = {key: value.clone() for key, value in split.model.state_dict().items()}
-    merged = merge_indistinguishable(split.model, held_out, 4, 2, training=training)
+    model = copy.deepcopy(unmerged.model)
+    merged = merge_indistinguishable(model, held_out, 4, 2, training=training)
     assert merged.rounds > 0 and merged.codes_after < merged.codes_before  # merges pass
-    split.model.load_state_dict(state)
-    codes = split.model.encode(six_states.observations)
+    assert not merged.bound_reached
+    model = copy.deepcopy(unmerged.model)
+    codes = model.encode(six_states.observations)
     monkeypatch.setattr(parsimony, "CUMULATIVE_TOLERANCE", -1.0)  # any round costs too much
-    undone = merge_indistinguishable(split.model, held_out, 4, 2, training=training)
+    undone = merge_indistinguishable(model, held_out, 4, 2, training=training)
     assert undone.rounds == 0 and undone.codes_after == undone.codes_before
-    np.testing.assert_array_equal(split.model.encode(six_states.observations), codes)
-    alias = split.model.quantizer.alias
+    assert undone.bound_reached
+    np.testing.assert_array_equal(model.encode(six_states.observations), codes)
+    alias = model.quantizer.alias
     assert torch.equal(alias, torch.arange(len(alias)))
+
+
+def test_a_round_past_the_bound_keeps_its_surest_merges(
+    six_states: Trajectory, unmerged: TrainResult, monkeypatch
+) -> None:
+    """A round's merges come smallest rise first; where the later ones pass the bound
+    (every code of the line's end reported as a code of its other end), the round keeps
+    the first (two codes of one state) and drops the rest."""
+    training, held_out = six_states.split(0.2, 1)
+    model = copy.deepcopy(unmerged.model)
+    codes = model.encode(held_out.observations)
+    of_state = [np.unique(codes[held_out.endo_states == s]) for s in (0, 5)]
+    sure = (int(of_state[0][0]), int(of_state[0][1]))
+    wrong = [(int(code), sure[1]) for code in of_state[1]]
+    rounds = iter([[sure, *wrong]])
+    monkeypatch.setattr(parsimony, "_merge_round", lambda *args: next(rounds, []))
+    report = merge_indistinguishable(model, held_out, 4, 2, training=training)
+    assert report.bound_reached and report.rounds == 1
+    after = model.encode(held_out.observations)
+    assert not (after == sure[0]).any()  # the sure merge is kept
+    assert np.isin(of_state[1], after).any()  # the line's other end keeps codes of its own

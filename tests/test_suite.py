@@ -77,6 +77,29 @@ def test_taxi_stock_renderer_draws_the_last_move_so_the_suite_draws_one_way():
     assert mismatches(canonical=False) > 40 and mismatches(canonical=True) == 0
 
 
+def test_taxi_destination_is_exogenous_and_drawn():
+    """Taxi's ``s`` holds the destination, which no action changes: the ground truth is
+    the cab's cell and the passenger's place, ``s // 4``; the frame still shows the
+    destination, so the cache is keyed by the whole ``s``."""
+    from exo_envs.stock.toy_text import without_destination
+
+    env = gym.make("ExoEnvs/TaxiOverlay-v0", noise=[])
+    truth = env.unwrapped
+    assert truth.num_endo_states == 125
+    frames = {}
+    for destination in range(4):  # one cab cell and passenger place, each destination
+        obs, info = env.reset(seed=0, options={"endo_state": 2})
+        truth.adapter.env.unwrapped.s = 2 * 4 + destination
+        obs, _, _, _, info = env.step(1)  # north from row 0: the cab stays
+        assert info["endo_state"] == truth.endo_transition(2, 1) == 2
+        frames[info["frame_state"]] = obs
+    assert len(frames) == 4 and len({frame.tobytes() for frame in frames.values()}) == 4
+    table = np.zeros((500, 6), np.int64)  # a "destination" that follows the actions
+    table[:, 0] = np.arange(500) ^ 1
+    with pytest.raises(ValueError, match="destination is not exogenous"):
+        without_destination(table)
+
+
 @pytest.mark.parametrize("stock", ["FrozenLake-v1", "CliffWalking-v1", "Taxi-v4"])
 def test_toy_text_frames_are_the_stock_renderer_s_frames(stock):
     from exo_envs.noise.pixels import to_rgb
@@ -88,7 +111,7 @@ def test_toy_text_frames_are_the_stock_renderer_s_frames(stock):
     obs, info = cached.reset(seed=0)
     reference.reset(seed=0)
     for _ in range(80):
-        assert info["endo_state"] == reference.unwrapped.s
+        assert info["frame_state"] == reference.unwrapped.s
         if "Taxi" not in stock:  # (Taxi's cache cannot hold the last move; measured above)
             np.testing.assert_array_equal(obs, to_rgb(reference.render(), (48, 48)))
         action = int(rng.integers(cached.action_space.n))

@@ -170,6 +170,7 @@ def codebook_record(result: TrainResult) -> dict[str, Any]:
         "size": result.codebook_size,
         "codes_before_merge": None if merge is None else merge.codes_before,
         "codes_after_merge": None if merge is None else merge.codes_after,
+        "merge_bound_reached": None if merge is None else merge.bound_reached,
         "codes_after_lumpability": None if lumpability is None else lumpability.codes_after,
     }
 

@@ -229,6 +229,7 @@ def run_seed(
         "states": metrics.states_explored,
         "train_minutes": report.timings["train"] / 60,
         "minutes": sum(report.timings.values()) / 60,
+        "merge_bound_reached": report.codebook.get("merge_bound_reached"),
     }
     if case.targets.exo_ignoring is not None:
         if not report.exo:

@@ -82,7 +82,8 @@ class DiscoveryReport:
     house's camera elevation); empty otherwise."""
     codebook: dict[str, Any] = field(default_factory=dict)
     """The capacity chosen from the data: ``size`` (codes the codebook grew to) and
-    ``codes_before_merge`` / ``codes_after_merge`` (the final merge test's) and
+    ``codes_before_merge`` / ``codes_after_merge`` (the final merge test's; with
+    ``merge_bound_reached``, whether its bound on the merges' total loss stopped it) and
     ``codes_after_lumpability`` (after undoing the merges counted transitions contradict)."""
     reseed: bool = True
     """Whether parts of each collected run started from seeds of their own
@@ -156,6 +157,11 @@ def discovery_markdown(
             merged += (
                 ", and undoing the merges their counted transitions contradict left "
                 f"{book['codes_after_lumpability']}"
+            )
+        if book.get("merge_bound_reached"):
+            merged += (
+                "; the merging stopped at its bound on what all merges together may raise "
+                "the held-out inverse loss"
             )
         lines += [f"Codebook of {book['size']} codes (grown to fit the data){merged}.", ""]
     lines += warm_up_lines(report.warm_up_restarted_at)

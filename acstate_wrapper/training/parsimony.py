@@ -64,9 +64,13 @@ before any merge, 0.4-0.9 after."""
 CUMULATIVE_TOLERANCE = 0.03
 """The largest rise of a part's whole inverse loss (every pair, every horizon) that the
 merges of all rounds may cause together, as a fraction of the action information the
-part's pairs carried before any merge; the round that passes it is undone and merging
-stops. Each merge is tested against the loss as it stands, so many small rises could
-otherwise add up to a large loss. Measured on saved models (merge test off in training)
+part's pairs carried before any merge; the round that passes it keeps its merges,
+smallest rise first, up to the last within the bound, and merging stops. Each merge is
+tested against the loss as it stands, so many small rises could otherwise add up to a
+large loss. A round's first merges are its surest: FrozenLake8x8Overlay, seed 0, the
+held-out part's second round (27 merges, 23 of them within one state, the wrong ones
+among its last 9) ended at 1.31 times the bound; undone whole, it left 74 codes for 43
+states, kept up to the bound 48. Measured on saved models (merge test off in training)
 with an earlier rule that also merged codes without shared contexts: the periodic cart,
 where actions matter only at junctions, went from 40 codes to 9 in
 three rounds (the third at +0.044) and stops at 14 (-0.009), still coarser than the 22
@@ -85,11 +89,13 @@ MAX_PAIRS = 200_000
 
 @dataclass(frozen=True)
 class MergeReport:
-    """What :func:`merge_indistinguishable` did: codes before and after, merges per round."""
+    """What :func:`merge_indistinguishable` did: codes before and after, rounds kept, and
+    whether :data:`CUMULATIVE_TOLERANCE` stopped merging (merges it allowed were left)."""
 
     codes_before: int
     codes_after: int
     rounds: int
+    bound_reached: bool = False
 
 
 @dataclass
@@ -293,11 +299,12 @@ def _merge_part(
     horizons: tuple[int, int],
     tolerance: float,
     movable: set[int] | None,
-) -> tuple[int, _Triples]:
+) -> tuple[int, _Triples, bool]:
     """Merge rounds on ``part`` (whose codes are ``codes[index]``; every part's codes are
     updated in place) until none passes or together they pass
-    :data:`CUMULATIVE_TOLERANCE` (that round is undone); return the rounds kept and the
-    part's final triples."""
+    :data:`CUMULATIVE_TOLERANCE` (that round keeps its merges up to the last within the
+    bound, smallest rise first); return the rounds kept, the part's final triples and
+    whether the bound stopped merging."""
     quantizer = scorer.model.quantizer
     max_k, short_k = horizons
     t, k = all_pairs(part, max_k)
@@ -308,21 +315,26 @@ def _merge_part(
     allowed = CUMULATIVE_TOLERANCE * max(0.0, information)
     rounds = 0
     while merges := _merge_round(scorer, triples, base, tolerance, movable):
-        alias_before, triples_before = quantizer.alias.clone(), triples
-        codes_before = [part_codes.copy() for part_codes in codes]
-        for code, into in merges:
+        # the round's merges, smallest rise first, up to the last that keeps the rounds
+        # so far within the bound: a round's first merges are the surest
+        for kept in range(len(merges), 0, -1):
+            merged = [part_codes.copy() for part_codes in codes]
+            for code, into in merges[:kept]:
+                for part_codes in merged:
+                    part_codes[part_codes == code] = into
+            candidate = _triples(merged[index], part, t, k, short_k, scorer.model.n_codes)
+            loss = scorer.nll(candidate.now, candidate.later, candidate.k, candidate.counts)
+            if loss.sum() - start <= allowed:
+                break
+        else:
+            return rounds, triples, True  # even the surest merge passes the bound
+        for code, into in merges[:kept]:
             quantizer.merge(code, into)
-            for part_codes in codes:
-                part_codes[part_codes == code] = into
-        triples = _triples(codes[index], part, t, k, short_k, scorer.model.n_codes)
-        base = scorer.nll(triples.now, triples.later, triples.k, triples.counts)
-        if base.sum() - start > allowed:  # the rounds so far lost too much together
-            quantizer.alias.copy_(alias_before)
-            codes[:] = codes_before
-            triples = triples_before
-            break
+        codes[:], triples, base = merged, candidate, loss
         rounds += 1
-    return rounds, triples
+        if kept < len(merges):
+            return rounds, triples, True
+    return rounds, triples, False
 
 
 def merge_indistinguishable(
@@ -356,13 +368,13 @@ def merge_indistinguishable(
     if not hasattr(quantizer, "merge") or not bool(quantizer.initialised):
         return MergeReport(before, before, 0)
     scorer = _InverseScorer(model)
-    rounds = 0
+    rounds, bound_reached = 0, False
     movable: set[int] | None = None  # on the held-out part, every code may merge
     for index, part in enumerate(parts):
-        part_rounds, triples = _merge_part(
+        part_rounds, triples, part_bound = _merge_part(
             scorer, codes, index, part, (max_k, short_k), tolerance, movable
         )
-        rounds += part_rounds
+        rounds, bound_reached = rounds + part_rounds, bound_reached or part_bound
         # the training part tests only the codes with too little held-out evidence
         evidence = _evidence(triples)
         movable = {
@@ -371,4 +383,4 @@ def merge_indistinguishable(
             if evidence.get(code, 0.0) < MIN_EVIDENCE
         }
     model.train(was_training)
-    return MergeReport(before, len(np.unique(np.concatenate(codes))), rounds)
+    return MergeReport(before, len(np.unique(np.concatenate(codes))), rounds, bound_reached)

@@ -2,7 +2,7 @@
 
 * :class:`~exo_envs.noise.pixels.Pixels` turns an env into frames (``rgb_array`` render, an
   image observation, or a ``Dict`` with an image), resized with OpenCV, with an optional
-  frame cache keyed by ``info["endo_state"]``;
+  frame cache keyed by ``info["endo_state"]`` (``info["frame_state"]`` where reported);
 * one module per noise kind, each a wrapper with a typed config and its own random stream
   (:mod:`~exo_envs.noise.stream`): ``panel``, ``overlay``, ``background``, ``lighting``,
   ``camera``, and ``shift`` (a distribution shift at a chosen step);

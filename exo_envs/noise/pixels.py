@@ -4,7 +4,8 @@ The frame comes from the env's image observation, from the image entry of a ``Di
 observation (MiniGrid's ``RGBImgObsWrapper``), or from ``render()`` with
 ``render_mode="rgb_array"``; it is resized with OpenCV (``INTER_AREA``). Stock renderers
 can be slow (Gymnasium's toy-text envs draw through pygame), so when the frame is a
-function of the ground-truth state, a cache keyed by ``info["endo_state"]`` (bounded in
+function of the ground-truth state, a cache keyed by ``info["endo_state"]`` (or
+``info["frame_state"]``, where the env reports the state its frame is drawn from; bounded in
 bytes, least recently used first out) replaces the render by a dictionary look-up.
 
 Example:
@@ -73,7 +74,8 @@ class PixelsConfig:
             ``image_key`` entry of a ``Dict`` observation) or ``render`` (``rgb_array``).
         image_key: the image entry of a ``Dict`` observation.
         cache_bytes: bound of the frame cache in bytes; 0 turns it off. Use it only when
-            the frame is a function of ``info["endo_state"]``.
+            the frame is a function of ``info["endo_state"]`` (or of ``info["frame_state"]``,
+            where the env reports one).
     """
 
     size: int | tuple[int, int] = 48
@@ -125,7 +127,9 @@ class Pixels(gym.Wrapper[np.ndarray, Any, Any, Any], gym.utils.RecordConstructor
         size: frame height and width (an int for a square frame).
         source: see :class:`PixelsConfig`.
         image_key: see :class:`PixelsConfig`.
-        cache_bytes: bound of the frame cache (0: off); keyed by ``info["endo_state"]``.
+        cache_bytes: bound of the frame cache (0: off); keyed by ``info["frame_state"]``
+            where the env reports one (the state its frame is drawn from, where that holds
+            exogenous parts too: Taxi's destination), else ``info["endo_state"]``.
 
     Raises:
         TypeError: the env has no frame to give.
@@ -174,7 +178,7 @@ class Pixels(gym.Wrapper[np.ndarray, Any, Any, Any], gym.utils.RecordConstructor
                 "report: wrap it with exo_envs.stock.GroundTruth(env, state_fn) first, or pass "
                 "cache_bytes=0"
             )
-        key = info["endo_state"]
+        key = info.get("frame_state", info["endo_state"])
         cached = self._cache.get(key)
         if cached is not None:
             self._cache.move_to_end(key)

@@ -2,6 +2,12 @@
 
 ``num_endo_states`` is ``nS`` and the transition table comes from ``P`` (the env must be
 deterministic: ``is_slippery=False``, Taxi without ``is_rainy`` or ``fickle_passenger``).
+Taxi's ``s`` also holds the destination, drawn at reset, which no action changes and on
+which the cab's and the passenger's moves do not depend (a drop-off at the destination
+leaves the passenger there, as at any other stand): it is exogenous, so Taxi's
+control-endogenous state is ``s // 4``, the cab's cell and the passenger's place (125
+states), while the frame, which draws the destination, is a function of ``s``
+(``info["frame_state"]``, which the frame cache is keyed by).
 
 Frames come from a private copy of the env's renderer, so the agent's env never holds a
 pygame surface (it stays picklable) and the frame is a function of ``s`` alone. Taxi's
@@ -22,7 +28,7 @@ Example:
 from __future__ import annotations
 
 import copy
-from typing import Any
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -30,6 +36,8 @@ import numpy as np
 from exo_envs.stock.ground_truth import GroundTruth
 
 TOY_TEXT_CLASSES = ("FrozenLakeEnv", "CliffWalkingEnv", "TaxiEnv")
+TAXI_DESTINATIONS = 4
+"""Taxi's ``s`` is ``TAXI_DESTINATIONS * (cell, passenger) + destination``."""
 
 
 def transition_table(unwrapped: Any) -> np.ndarray:
@@ -48,6 +56,24 @@ def transition_table(unwrapped: Any) -> np.ndarray:
                 )
             table[s, a] = int(outcomes[0][1])
     return table
+
+
+def without_destination(table: np.ndarray) -> np.ndarray:
+    """Taxi's ``int64[500, 6]`` table of ``s`` as the table of ``s // 4``, or raise if the
+    destination changes or the cab and passenger move differently for some destination.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> table = transition_table(gym.make("Taxi-v4").unwrapped)
+        >>> without_destination(table).shape
+        (125, 6)
+    """
+    n = TAXI_DESTINATIONS
+    states = np.arange(len(table))[:, None]
+    by_destination = (table // n).reshape(-1, n, table.shape[1])
+    if (table % n != states % n).any() or (by_destination != by_destination[:, :1]).any():
+        raise ValueError("this Taxi's destination is not exogenous: its moves depend on it")
+    return by_destination[:, 0]
 
 
 class ToyTextGroundTruth(GroundTruth):
@@ -76,6 +102,9 @@ class ToyTextGroundTruth(GroundTruth):
                 "needs deterministic control: make it with fickle_passenger=False"
             )
         table = transition_table(unwrapped)
+        self._exo_values = TAXI_DESTINATIONS if type(unwrapped).__name__ == "TaxiEnv" else 1
+        if self._exo_values > 1:
+            table = without_destination(table)
         super().__init__(env, num_states=len(table))
         gym.utils.RecordConstructorArgs.__init__(self, canonical=canonical)
         self._table: np.ndarray = table
@@ -83,7 +112,7 @@ class ToyTextGroundTruth(GroundTruth):
         self._renderer: Any = None
 
     def read_state(self) -> Any:
-        return self.env.unwrapped.s
+        return int(self.env.unwrapped.s) // self._exo_values
 
     def endo_transition(self, state: int, action: int) -> int:
         return int(self._table[state, action])
@@ -94,13 +123,26 @@ class ToyTextGroundTruth(GroundTruth):
     @property
     def endo_start_state(self) -> int:
         """The most likely start state (``argmax`` of the initial distribution)."""
-        return int(np.argmax(self.env.unwrapped.initial_state_distrib))
+        start = np.asarray(self.env.unwrapped.initial_state_distrib, dtype=np.float64)
+        return int(np.argmax(start.reshape(-1, self._exo_values).sum(axis=1)))
 
     def set_endo_state(self, state: int) -> Any:
+        """Put the env in ``state``, keeping the exogenous part (Taxi's destination)."""
         unwrapped = self.env.unwrapped
-        unwrapped.s = int(state)
+        unwrapped.s = int(state) * self._exo_values + int(unwrapped.s) % self._exo_values
         unwrapped.lastaction = None
-        return int(state)
+        return int(unwrapped.s)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        obs, info = super().reset(seed=seed, options=options)
+        return obs, {**info, "frame_state": int(self.env.unwrapped.s)}
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = super().step(action)
+        info = {**info, "frame_state": int(self.env.unwrapped.s)}
+        return obs, reward, terminated, truncated, info
 
     @property
     def render_mode(self) -> str | None:
