@@ -69,11 +69,11 @@ smallest rise first, up to the last within the bound, and merging stops. Each me
 tested against the loss as it stands, so many small rises could otherwise add up to a
 large loss. A round's first merges are its surest: FrozenLake8x8Overlay, seed 0, the
 held-out part's second round (27 merges, 23 of them within one state, the wrong ones
-among its last 9) ended at 1.31 times the bound; undone whole, it left 74 codes for 43
-states, kept up to the bound 48. Measured on saved models (merge test off in training)
-with an earlier rule that also merged codes without shared contexts: the periodic cart,
-where actions matter only at junctions, went from 40 codes to 9 in
-three rounds (the third at +0.044) and stops at 14 (-0.009), still coarser than the 22
+among its last 9) ended at 1.31 times the bound; undone whole, it left the merge test
+at 74 codes for 43 states, kept up to the bound at 48. Measured on saved models (merge
+test off in training) with an earlier rule that also merged codes without shared
+contexts: the periodic cart, where actions matter only at junctions, went from 40 codes
+to 9 in three rounds (the third at +0.044) and stops at 14 (-0.009), still coarser than the 22
 cells AC-State's population loss allows; the arm's merges (128 to 12 codes) and the small
 house's (27 to 9) lower the held-out loss (-0.05, -0.12). On another CPU (session 7, the
 same seeds, other float rounding) the small house's first round (27 to 18 codes, within
@@ -90,7 +90,8 @@ MAX_PAIRS = 200_000
 @dataclass(frozen=True)
 class MergeReport:
     """What :func:`merge_indistinguishable` did: codes before and after, rounds kept, and
-    whether :data:`CUMULATIVE_TOLERANCE` stopped merging (merges it allowed were left)."""
+    whether :data:`CUMULATIVE_TOLERANCE` stopped merging (merges that passed their own
+    test were left unmade)."""
 
     codes_before: int
     codes_after: int
