@@ -292,6 +292,15 @@ def choose_merges(
     return merges
 
 
+def _report_as(merges: list[tuple[int, int]], n_codes: int) -> np.ndarray:
+    """The code each of ``n_codes`` reports as after one round's ``merges`` (each code in
+    at most one of them, see :func:`choose_merges`)."""
+    report_as = np.arange(n_codes)
+    for code, into in merges:
+        report_as[code] = into
+    return report_as
+
+
 def _merge_part(
     scorer: _InverseScorer,
     codes: list[np.ndarray],
@@ -319,11 +328,8 @@ def _merge_part(
         # the round's merges, smallest rise first, up to the last that keeps the rounds
         # so far within the bound: a round's first merges are the surest
         for kept in range(len(merges), 0, -1):
-            merged = [part_codes.copy() for part_codes in codes]
-            for code, into in merges[:kept]:
-                for part_codes in merged:
-                    part_codes[part_codes == code] = into
-            candidate = _triples(merged[index], part, t, k, short_k, scorer.model.n_codes)
+            report_as = _report_as(merges[:kept], scorer.model.n_codes)
+            candidate = _triples(report_as[codes[index]], part, t, k, short_k, scorer.model.n_codes)
             loss = scorer.nll(candidate.now, candidate.later, candidate.k, candidate.counts)
             if loss.sum() - start <= allowed:
                 break
@@ -331,7 +337,8 @@ def _merge_part(
             return rounds, triples, True  # even the surest merge passes the bound
         for code, into in merges[:kept]:
             quantizer.merge(code, into)
-        codes[:], triples, base = merged, candidate, loss
+        codes[:] = [report_as[part_codes] for part_codes in codes]
+        triples, base = candidate, loss
         rounds += 1
         if kept < len(merges):
             return rounds, triples, True

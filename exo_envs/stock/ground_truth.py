@@ -137,11 +137,24 @@ class GroundTruth(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorAr
             n = self.num_endo_states if self.has_num_states else None
             target = check_int(target, "options['endo_state']", 0, None if n is None else n - 1)
             obs = self.set_endo_state(target)
-        return obs, {**info, "endo_state": self.endo_state()}
+        return obs, self.ground_truth_info(info)
 
     def _reset_env(self, seed: int | None, options: dict[str, Any] | None) -> tuple[Any, dict]:
         return self.env.reset(seed=seed, options=options)
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
-        return obs, reward, terminated, truncated, {**info, "endo_state": self.endo_state()}
+        return obs, reward, terminated, truncated, self.ground_truth_info(info)
+
+    def frame_state(self) -> int | None:
+        """The state the frame is drawn from, where it holds more than the endogenous
+        state (an exogenous part the frame shows: Taxi's destination); None where the
+        frame is a function of the endogenous state. Reported as ``info["frame_state"]``,
+        which the :class:`~exo_envs.noise.pixels.Pixels` frame cache keys by."""
+        return None
+
+    def ground_truth_info(self, info: dict[str, Any]) -> dict[str, Any]:
+        """``info`` with ``endo_state`` (and ``frame_state``, where there is one)."""
+        frame = self.frame_state()
+        extra = {} if frame is None else {"frame_state": frame}
+        return {**info, "endo_state": self.endo_state(), **extra}

@@ -218,7 +218,7 @@ class MiniGridGroundTruth(GroundTruth):
         assert self._key is not None
         changed = self._grid_may_change_on_any_action or int(action) in GRID_ACTIONS
         self._key = self._state_key(None if changed else self._key[4])
-        return obs, reward, terminated, truncated, {**info, "endo_state": self.endo_state()}
+        return obs, reward, terminated, truncated, self.ground_truth_info(info)
 
     @property
     def render_mode(self) -> str | None:

@@ -28,7 +28,7 @@ Example:
 from __future__ import annotations
 
 import copy
-from typing import Any, SupportsFloat
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -133,16 +133,9 @@ class ToyTextGroundTruth(GroundTruth):
         unwrapped.lastaction = None
         return int(unwrapped.s)
 
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[Any, dict[str, Any]]:
-        obs, info = super().reset(seed=seed, options=options)
-        return obs, {**info, "frame_state": int(self.env.unwrapped.s)}
-
-    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = super().step(action)
-        info = {**info, "frame_state": int(self.env.unwrapped.s)}
-        return obs, reward, terminated, truncated, info
+    def frame_state(self) -> int:
+        """The stock state ``s``, which the frame is drawn from (with Taxi's destination)."""
+        return int(self.env.unwrapped.s)
 
     @property
     def render_mode(self) -> str | None:
