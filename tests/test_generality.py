@@ -9,6 +9,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 import exo_envs
 from acstate_wrapper.cli import main
@@ -83,13 +84,24 @@ def test_generality_tiny_runs_write_rows_over_seeds(tmp_path):
     assert maze["met"] is False and maze["exo_ignoring"] is None
     for seed_row in maze["per_seed"]:
         assert set(seed_row) >= {"seed", "missed", "problems", "markov", "markov_message"}
+        assert seed_row["threads"] == torch.get_num_threads() and seed_row["reference_ms"] > 0
     assert np.isfinite(house_row["exo_ignoring"]) and house_row["targets"]["exo_ignoring"] == 90
     assert (
         house_row["command"] == "acstate bench generality --only housenav --seeds 1 --samples 200"
     )
     table = (out / "bench_generality.md").read_text()
+    assert "reference step ms" in table and "torch threads" in table
     assert "| ninemaze-grid | 200 | " in table and " ± " in table and "(worst " in table
     assert "**ninemaze-grid** (200 samples): seed 0: accuracy" in table
+
+
+def test_the_reference_step_leaves_the_random_state_and_the_threads_alone():
+    threads = torch.get_num_threads()
+    torch.manual_seed(5)
+    expected = torch.rand(3)
+    torch.manual_seed(5)
+    assert generality.reference_step_ms(1, repeats=1) > 0
+    assert torch.equal(torch.rand(3), expected) and torch.get_num_threads() == threads
 
 
 def _fake_run_seed(threshold: int):

@@ -21,16 +21,20 @@ Example:
 from __future__ import annotations
 
 import json
+import statistics
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from acstate_wrapper.jobs.discover import discover
 from acstate_wrapper.jobs.seeds import aggregate_rows
 from acstate_wrapper.jobs.tables.result import TableResult
-from acstate_wrapper.training.trainer import TrainConfig
+from acstate_wrapper.nn.encoders import CNNEncoder, EncoderConfig
+from acstate_wrapper.training.trainer import TrainConfig, training_threads
 from exo_envs.suite import SUITE_SPECS
 from exo_envs.validation import check_int
 
@@ -192,6 +196,37 @@ def sweep_ladder(top: int) -> list[int]:
     return [n for n in LADDER if n < top] + [top]
 
 
+REFERENCE_FRAMES = 512
+"""Frames in the reference step: a default warm-up batch (256 pairs, both ends)."""
+
+
+def reference_step_ms(threads: int, repeats: int = 5) -> float:
+    """Milliseconds one reference step takes on this machine now, with ``threads`` torch
+    threads: the default CNN encoder's forward and backward pass over
+    :data:`REFERENCE_FRAMES` random 48x48 frames (a warm-up step of a suite case), median
+    of ``repeats`` after one untimed pass.
+
+    A run's minutes say little without it: the same step took 89 ms on this 2-core
+    machine one hour and 204-235 ms the next, with nothing else of ours running (the
+    host's load), and twice as long on one thread as on two.
+    """
+    previous = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        with torch.random.fork_rng():
+            torch.manual_seed(0)
+            encoder = CNNEncoder((48, 48, 3), 0, 255, EncoderConfig())
+            frames = torch.randint(0, 256, (REFERENCE_FRAMES, 48, 48, 3), dtype=torch.uint8)
+        times = []
+        for _ in range(repeats + 1):
+            start = time.perf_counter()
+            encoder(frames).square().mean().backward()
+            times.append(1000 * (time.perf_counter() - start))
+        return statistics.median(times[1:])
+    finally:
+        torch.set_num_threads(previous)
+
+
 def run_seed(
     case: Case,
     samples: int,
@@ -206,6 +241,8 @@ def run_seed(
     tests pass a tiny one.
     """
     config = None if train_config is None else replace(train_config, seed=seed)
+    threads = training_threads(config or TrainConfig(seed=seed))
+    reference_ms = reference_step_ms(threads)
     _, report = discover(
         case.env_id,
         samples=samples,
@@ -230,6 +267,8 @@ def run_seed(
         "train_minutes": report.timings["train"] / 60,
         "minutes": sum(report.timings.values()) / 60,
         "merge_bound_reached": report.codebook.get("merge_bound_reached"),
+        "threads": threads,
+        "reference_ms": reference_ms,
     }
     if case.targets.exo_ignoring is not None:
         if not report.exo:
@@ -330,6 +369,9 @@ def generality_table(rows: Sequence[dict[str, Any]]) -> TableResult:
         "seed. Each figure: mean ± sample standard deviation over the seeds, the worst "
         "seed in brackets (lowest accuracy and parsimony, highest DDE and minutes). "
         "Every seed must meet the targets; time targets are reported, not enforced. "
+        "Minutes depend on the machine's load and threads: `reference step ms` is the "
+        "default CNN's forward and backward pass over one 48x48 warm-up batch, timed "
+        "before each seed on its threads, so minutes compare where it does. "
         "Rows may come from separate runs: each row's `command` in "
         "`bench_generality.json` reproduces it.",
     ]
@@ -349,6 +391,8 @@ def generality_table(rows: Sequence[dict[str, Any]]) -> TableResult:
             ("states", "states", "d"),
             ("train_minutes", "training minutes", ".2f"),
             ("minutes", "minutes in all", ".2f"),
+            ("reference_ms", "reference step ms", ".0f"),
+            ("threads", "torch threads", "d"),
             ("seeds_met", "seeds meeting targets", "s"),
             ("met", "every seed met", "s"),
             ("target", "target", "s"),

@@ -34,6 +34,8 @@ DIRECTIONS: dict[str, Better] = {
     "exo_probe": "lower",
     "minutes": "lower",
     "train_minutes": "lower",
+    "reference_ms": "lower",
+    "threads": "neither",
     "codes_used": "neither",
     "states": "neither",
 }
