@@ -206,9 +206,9 @@ def reference_step_ms(threads: int, repeats: int = 5) -> float:
     :data:`REFERENCE_FRAMES` random 48x48 frames (a warm-up step of a suite case), median
     of ``repeats`` after one untimed pass.
 
-    A run's minutes say little without it: the same step took 89 ms on this 2-core
-    machine one hour and 204-235 ms the next, with nothing else of ours running (the
-    host's load), and twice as long on one thread as on two.
+    A run's minutes say little without it: on this 2-core machine it measured 110-197 ms
+    on two threads over one evening with nothing else of ours running (the host's own
+    load), and 770 ms beside one other training run.
     """
     previous = torch.get_num_threads()
     torch.set_num_threads(threads)
