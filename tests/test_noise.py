@@ -228,6 +228,21 @@ def test_pixels_cache_gives_the_rendered_frames_and_stays_bounded():
     assert cached.cache_hits > 0 and cached.cache_misses > 10
 
 
+def test_pixels_cache_refuses_a_frame_that_shows_more_than_its_key():
+    """CartPole's frame is keyed here by the cart's side alone: a later visit of a side
+    draws another pole angle, and the cache says so instead of replaying the first."""
+    side = GroundTruth(
+        gym.make("CartPole-v1", render_mode="rgb_array"),
+        state_fn=lambda e: int(e.unwrapped.state[0] > 0),
+        num_states=2,
+    )
+    env = Pixels(side, size=32, cache_bytes=2**20)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"two different frames for info\['endo_state'\] = "):
+        for _ in range(5):
+            env.step(0)
+
+
 def test_pixels_takes_images_from_observations_dicts_and_renders():
     minigrid = pytest.importorskip("minigrid")
     from minigrid.wrappers import RGBImgObsWrapper

@@ -112,9 +112,13 @@ def test_toy_text_frames_are_the_stock_renderer_s_frames(stock):
     reference.reset(seed=0)
     for _ in range(80):
         assert info["frame_state"] == reference.unwrapped.s
-        if "Taxi" not in stock:  # (Taxi's cache cannot hold the last move; measured above)
-            np.testing.assert_array_equal(obs, to_rgb(reference.render(), (48, 48)))
+        np.testing.assert_array_equal(obs, to_rgb(reference.render(), (48, 48)))
         action = int(rng.integers(cached.action_space.n))
+        if "Taxi" in stock and cached.cache_hits:  # it draws the last move: refused
+            with pytest.raises(ValueError, match=r"two different frames.*frame_state"):
+                for _ in range(200):
+                    cached.step(int(rng.integers(cached.action_space.n)))
+            return
         obs, _, terminated, truncated, info = cached.step(action)
         reference.step(action)
         if terminated or truncated:

@@ -6,7 +6,11 @@ observation (MiniGrid's ``RGBImgObsWrapper``), or from ``render()`` with
 can be slow (Gymnasium's toy-text envs draw through pygame), so when the frame is a
 function of the ground-truth state, a cache keyed by ``info["endo_state"]`` (or
 ``info["frame_state"]``, where the env reports the state its frame is drawn from; bounded in
-bytes, least recently used first out) replaces the render by a dictionary look-up.
+bytes, least recently used first out) replaces the render by a dictionary look-up. A
+key's first look-up draws the frame once more and refuses one that differs: a frame that
+shows more than its key (the last move, an animation) is caught there instead of being
+replayed stale for good. It is a check, not a proof: a key whose frames differ only on
+later visits passes.
 
 Example:
     >>> import gymnasium as gym
@@ -75,7 +79,7 @@ class PixelsConfig:
         image_key: the image entry of a ``Dict`` observation.
         cache_bytes: bound of the frame cache in bytes; 0 turns it off. Use it only when
             the frame is a function of ``info["endo_state"]`` (or of ``info["frame_state"]``,
-            where the env reports one).
+            where the env reports one); a key whose frame changes raises ValueError.
     """
 
     size: int | tuple[int, int] = 48
@@ -133,7 +137,8 @@ class Pixels(gym.Wrapper[np.ndarray, Any, Any, Any], gym.utils.RecordConstructor
 
     Raises:
         TypeError: the env has no frame to give.
-        ValueError: a size <= 0 or an unknown source.
+        ValueError: a size <= 0 or an unknown source; from ``reset`` or ``step``, a
+            cached key whose frame is drawn differently on another visit.
     """
 
     def __init__(
@@ -152,7 +157,8 @@ class Pixels(gym.Wrapper[np.ndarray, Any, Any, Any], gym.utils.RecordConstructor
         self.size = frame_size(size)
         self.source = _pick_source(env, self.config)
         self.observation_space = gym.spaces.Box(0, 255, (*self.size, 3), np.uint8)
-        self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
+        # each key's frame, and whether a redraw has confirmed it (see _check_redrawn)
+        self._cache: OrderedDict[Any, tuple[np.ndarray, bool]] = OrderedDict()
         self._frame_bytes = self.size[0] * self.size[1] * 3
         self.cache_hits = 0
         self.cache_misses = 0
@@ -183,14 +189,32 @@ class Pixels(gym.Wrapper[np.ndarray, Any, Any, Any], gym.utils.RecordConstructor
         if cached is not None:
             self._cache.move_to_end(key)
             self.cache_hits += 1
-            return cached
+            frame, checked = cached
+            if not checked:
+                self._check_redrawn(key, frame, obs, "frame_state" in info)
+            return frame
         self.cache_misses += 1
         frame = self._draw(obs)
         frame.flags.writeable = False  # shared by every look-up: nobody may paint on it
-        self._cache[key] = frame
+        self._cache[key] = (frame, False)
         if len(self._cache) > self.max_cached:
             self._cache.popitem(last=False)
         return frame
+
+    def _check_redrawn(self, key: Any, frame: np.ndarray, obs: Any, framed: bool) -> None:
+        """On a key's first cache hit, draw its frame again and compare: a frame that
+        shows more than its key (the last move, an animation, an exogenous part) would
+        otherwise be replaced by a stale one without a word. One extra draw per key."""
+        if not np.array_equal(self._draw(obs), frame):
+            name = "info['frame_state']" if framed else "info['endo_state']"
+            raise ValueError(
+                f"the Pixels frame cache found two different frames for {name} = {key!r}: "
+                "the frame shows more than that state (the last move, an animation, an "
+                "exogenous part). Report the state the frame is drawn from as "
+                "info['frame_state'] (exo_envs.stock.GroundTruth.frame_state), or pass "
+                "cache_bytes=0"
+            )
+        self._cache[key] = (frame, True)
 
     def _draw(self, obs: Any) -> np.ndarray:
         if self.source == "observation":
