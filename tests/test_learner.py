@@ -344,11 +344,13 @@ def test_a_warm_up_at_chance_restarts_narrow():
     assert codebook_from < result.restarted_at + config.warmup_limit * config.steps
     assert result.history[-1]["step"] == result.restarted_at + config.steps
     assert result.model.gaussian.noise_enabled
+    assert result.action_dependence is not None  # the restart weighs the inputs
     assert f"at step {result.restarted_at}" in warm_up_lines(result.restarted_at)[0]
     unrestarted = dataclasses.replace(config, narrow_restart=False)
     with pytest.warns(DiscoveryWarning, match="hardly better than chance"):
         plain = train(trajectory, unrestarted, progress=False)
     assert plain.restarted_at is None and plain.history[-1]["step"] == config.steps
+    assert plain.action_dependence is None
     assert warm_up_lines(None) == []
 
 

@@ -175,6 +175,18 @@ def codebook_record(result: TrainResult) -> dict[str, Any]:
     }
 
 
+def inputs_record(result: TrainResult) -> dict[str, float]:
+    """How the encoder's inputs were weighed (empty where they were not), for the report."""
+    dependence = result.action_dependence
+    if dependence is None:
+        return {}
+    return {
+        "action_dependent_share": dependence.dependent_share,
+        "critical_f": dependence.critical,
+        "largest_f": float(dependence.statistic.max()),
+    }
+
+
 def seed_agreement(
     result: TrainResult,
     trajectory: Trajectory,
@@ -303,6 +315,7 @@ def discover(
         exo=categorical_exo_figures(trajectory, held_out, train_codes, test_codes),
         codebook=codebook_record(result),
         warm_up_restarted_at=result.restarted_at,
+        inputs=inputs_record(result),
         diagnosis={
             **({} if diagnosis is None else diagnosis.as_dict()),
             "markov": markov_summary(result.model, trajectory, held_out, train_codes, test_codes),

@@ -91,6 +91,11 @@ class DiscoveryReport:
     warm_up_restarted_at: int | None = None
     """The step at which the warm-up, still at chance, restarted narrow
     (``TrainConfig.narrow_restart``); None where it did not."""
+    inputs: dict[str, float] = field(default_factory=dict)
+    """How the encoder's inputs were weighed by their action dependence
+    (``TrainConfig.weigh_inputs``): ``action_dependent_share`` (the share of input
+    elements whose change depends on the action), ``critical_f`` and ``largest_f``;
+    empty where they were not."""
 
     def as_dict(self) -> dict[str, Any]:
         data = asdict(self)
@@ -164,7 +169,7 @@ def discovery_markdown(
                 "the held-out inverse loss"
             )
         lines += [f"Codebook of {book['size']} codes (grown to fit the data){merged}.", ""]
-    lines += warm_up_lines(report.warm_up_restarted_at)
+    lines += warm_up_lines(report.warm_up_restarted_at) + inputs_lines(report.inputs)
     problems = report.diagnosis.get("problems", [])
     figures_line = diagnosis_figures(report.diagnosis)
     lines += [
@@ -187,6 +192,26 @@ def warm_up_lines(restarted_at: int | None) -> list[str]:
         f"The warm-up's held-out inverse loss was still at chance at step {restarted_at}, "
         "so it restarted from the initial weights on one-step pairs without the "
         "bottleneck's noise (`narrow_restart`).",
+        "",
+    ]
+
+
+def inputs_lines(inputs: dict[str, float]) -> list[str]:
+    """What the report says about the encoder's input weights (nothing where unweighed)."""
+    if not inputs:
+        return []
+    share = inputs["action_dependent_share"]
+    if share == 0:
+        return [
+            "No input element's change depends on the action by the F test, so the "
+            "encoder reads every element at full weight.",
+            "",
+        ]
+    return [
+        f"{100 * share:.1f}% of the encoder's input elements change with the action "
+        f"(F above {inputs['critical_f']:.1f}, the largest {inputs['largest_f']:.1f}); the "
+        "encoder starts out reading each element at the square root of its F against the "
+        "largest (`weigh_inputs`).",
         "",
     ]
 

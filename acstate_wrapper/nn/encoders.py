@@ -136,6 +136,14 @@ class _Scaled(nn.Module):
         self.mean.copy_(x.mean(0))
         self.inv_std.copy_(1.0 / (x.std(0, unbiased=False) + STD_FLOOR))
 
+    @torch.no_grad()
+    def weigh_inputs(self, weights: torch.Tensor) -> None:
+        """Scale each standardised element by ``weights`` (shape of one prepared input):
+        the encoder then starts out reading the heavy elements (see
+        :mod:`acstate_wrapper.training.action_dependence`). Kept in ``inv_std``, so
+        checkpoints carry it."""
+        self.inv_std.mul_(weights.to(self.inv_std))
+
     def standardised(self, obs: torch.Tensor, from_prepared: bool = False) -> torch.Tensor:
         """Standardised network input; ``from_prepared``: ``obs`` is :meth:`prepared`'s
         output already (the trainer prepares a trajectory once, see training.py)."""

@@ -72,6 +72,13 @@ class PairSource:
         t_long, k_long = sample_pairs(self.part, n_pairs - n_short, max_k, rng)
         return self.batch(np.concatenate([t_short, t_long]), np.concatenate([k_short, k_long]))
 
+    def prepared_rows(self, model: ACStateModel, t: np.ndarray) -> torch.Tensor:
+        """The encoder's prepared input of the observations at steps ``t`` (from the cache
+        while it holds prepared inputs)."""
+        if self.inputs is not None and not self.features:
+            return self.inputs[torch.from_numpy(t).to(self.inputs.device)]
+        return model.encoder.prepared(torch.from_numpy(self.part.observations[t]).to(self.device))
+
     def spread_steps(self, n_sample: int) -> np.ndarray:
         """Up to ``n_sample`` evenly spaced random-action steps of the part."""
         steps = eligible_steps(self.part)

@@ -29,6 +29,7 @@ from acstate_wrapper.nn.bottleneck import BottleneckConfig, codebook_stats
 from acstate_wrapper.nn.device import check_device_name, resolve_device
 from acstate_wrapper.nn.encoders import EncoderConfig
 from acstate_wrapper.nn.model import ACStateModel, ModelConfig
+from acstate_wrapper.training.action_dependence import ActionDependence, action_dependence
 from acstate_wrapper.training.evaluation import (
     GATE_SETTLED,
     DiscoveryWarning,
@@ -62,6 +63,9 @@ __all__ = [
     "train",
 ]
 
+
+WEIGH_INPUTS = ("never", "restart", "always")
+"""When ``TrainConfig.weigh_inputs`` weighs the encoder's inputs by their action dependence."""
 
 RecordCallback = Callable[[dict[str, float]], None]
 """Called with each validation record (``step``, the losses, ``codes_used``,
@@ -97,12 +101,23 @@ class TrainConfig:
         warmup_tolerance: the least fall of the held-out loss (nats) that counts as one.
         warmup_k: the largest horizon used during the warm-up, where short horizons give
             the strongest signal for finding the controlled features.
+        weigh_inputs: when to weigh each input element by how much its change depends on
+            the first action (an F statistic over the training part, see
+            :mod:`acstate_wrapper.training.action_dependence`), so that the encoder starts
+            out reading what the agent drives rather than the exogenous noise:
+            ``"restart"`` when the warm-up restarts narrow (``narrow_restart``: the
+            unweighted warm-up found nothing), ``"always"`` before the first step,
+            ``"never"``. Measured on seed 0 before the first step (``benchmarks/results/
+            NOTES.md``): NineMaze, ResetMaze and the arm as before or better, but
+            FrozenLakeOverlay split its states further (16 codes for 11, against 12),
+            so the weights wait for a warm-up at chance.
         narrow_restart: when the warm-up ends with a held-out loss still at chance (the
             self-diagnosis' threshold), restart it once, narrow: from the initial
             weights, on one-step pairs only and without bottleneck noise, where a small
             agent under large moving distractors, or the right tile among many, gives
-            the strongest gradient. The codebook starts once that loss has left chance
-            and stopped falling; then training goes on as usual. The warm-up's
+            the strongest gradient, and with the inputs weighed by their action
+            dependence (``weigh_inputs="restart"``). The codebook starts once that loss
+            has left chance and stopped falling; then training goes on as usual. The warm-up's
             fractions and ``steps`` count again from the restart, so a run can take up
             to ``warmup_limit`` x ``steps`` more steps.
         short_k_fraction: once quantizing, the fraction of each batch still drawn with
@@ -164,6 +179,7 @@ class TrainConfig:
     warmup_patience: int = 3
     warmup_tolerance: float = 0.01
     warmup_k: int = 4
+    weigh_inputs: str = "restart"
     narrow_restart: bool = True
     short_k_fraction: float = 0.5
     settle: float = 0.05
@@ -225,6 +241,7 @@ class TrainConfig:
             raise TypeError(
                 f"bottleneck must be a BottleneckConfig, got {type(self.bottleneck).__name__}"
             )
+        check_choice(self.weigh_inputs, "weigh_inputs", WEIGH_INPUTS)
         check_choice(self.encoder.kind, "encoder.kind", ("auto", "mlp", "cnn", "tiles"))
         for name in ("hidden", "out_dim", "token_dim", "token_pool", "cnn_input"):
             check_int(getattr(self.encoder, name), f"encoder.{name}", 1)
@@ -253,6 +270,9 @@ class TrainResult:
     restarted_at: int | None = None
     """The step at which the warm-up, still at chance, restarted narrow
     (``TrainConfig.narrow_restart``), or None."""
+    action_dependence: ActionDependence | None = None
+    """How much each input element's change depends on the action, which weighs the
+    encoder's inputs (``TrainConfig.weigh_inputs``), or None where it did not."""
 
 
 SETTLED_VALIDATIONS = 2
@@ -396,10 +416,13 @@ class Trainer:
         self.train_pairs = PairSource(train_part, model, cache)
         self.val_pairs = PairSource(val_part, model, cache)
         self.val_part = val_part
+        self.action_dependence: ActionDependence | None = None
         if fresh:
             model.encoder.fit_statistics(
                 self.train_pairs.spread_sample(), self.train_pairs.prepared
             )
+            if config.weigh_inputs == "always":
+                self._weigh_inputs()
         self.n_eval = min(2048, max(256, len(eligible_steps(val_part))))
         self.narrow = False  # warming up on one-step pairs without the bottleneck's noise
         self.restarted_at: int | None = None
@@ -412,6 +435,16 @@ class Trainer:
         self.history: list[dict[str, float]] = []
         self.running_loss = 0.0
         self._quantizing_from(0)  # a warm-started model is quantizing already
+
+    def _weigh_inputs(self) -> None:
+        """Weigh the encoder's inputs by their action dependence at the warm-up's horizons."""
+        model = self.model
+        self.action_dependence = action_dependence(
+            self.train_pairs.part,
+            lambda t: self.train_pairs.prepared_rows(model, t),
+            self.config.warmup_k,
+        )
+        model.encoder.weigh_inputs(self.action_dependence.weights())
 
     def _build_probes(self) -> None:
         """The fixed held-out and training pairs scored at each validation (the same
@@ -496,6 +529,7 @@ class Trainer:
             merge=merge,
             lumpability=lumpability,
             restarted_at=self.restarted_at,
+            action_dependence=self.action_dependence,
         )
 
     @property
@@ -587,6 +621,8 @@ class Trainer:
         if may_restart and self._warm_up_at_chance():
             self.restarted_at = step
             self._reinitialise()
+            if config.weigh_inputs == "restart":  # the stronger prior, now it is needed
+                self._weigh_inputs()
             self._set_narrow(True)
             return
         if self.narrow:
