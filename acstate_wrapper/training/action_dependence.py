@@ -23,9 +23,10 @@ such cells in full, left the warm-up of the case below at chance).
 The inverse model's gradient comes from the action signal in its input; under large
 distractors over a small agent that signal starts tiny against the noise and the
 warm-up can sit at chance for thousands of steps.
-``MiniGridEmpty8x8Overlay-v0``, 20,000 samples, seed 0: unweighted, the warm-up stayed at
-chance for 1,800 steps; weighted, it left chance within 300 (see
-``benchmarks/results/NOTES.md``, "Inputs weighted by their action dependence").
+``MiniGridEmpty8x8Overlay-v0``, 20,000 samples: unweighted, seed 0's narrow warm-up
+stayed at chance for 1,800 steps, and 2 of 5 seeds left chance; weighted at the narrow
+restart (the trainer's default), 4 of 5 did (see ``benchmarks/results/NOTES.md``,
+"Inputs weighted by their action dependence").
 
 Example:
     >>> import numpy as np, torch

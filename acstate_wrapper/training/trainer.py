@@ -107,19 +107,19 @@ class TrainConfig:
             out reading what the agent drives rather than the exogenous noise:
             ``"restart"`` when the warm-up restarts narrow (``narrow_restart``: the
             unweighted warm-up found nothing), ``"always"`` before the first step,
-            ``"never"``. Measured on seed 0 before the first step (``benchmarks/results/
-            NOTES.md``): NineMaze, ResetMaze and the arm as before or better, but
-            FrozenLakeOverlay split its states further (16 codes for 11, against 12),
-            so the weights wait for a warm-up at chance.
+            ``"never"``. Measured on seed 0 before the first step
+            (``benchmarks/results/NOTES.md``): NineMaze, ResetMaze and the arm as before
+            or better, but FrozenLakeOverlay split its states further (16 codes for 11,
+            against 12), so the weights wait for a warm-up at chance.
         narrow_restart: when the warm-up ends with a held-out loss still at chance (the
             self-diagnosis' threshold), restart it once, narrow: from the initial
             weights, on one-step pairs only and without bottleneck noise, where a small
             agent under large moving distractors, or the right tile among many, gives
             the strongest gradient, and with the inputs weighed by their action
             dependence (``weigh_inputs="restart"``). The codebook starts once that loss
-            has left chance and stopped falling; then training goes on as usual. The warm-up's
-            fractions and ``steps`` count again from the restart, so a run can take up
-            to ``warmup_limit`` x ``steps`` more steps.
+            has left chance and stopped falling; then training goes on as usual. The
+            warm-up's fractions and ``steps`` count again from the restart, so a run can
+            take up to ``warmup_limit`` x ``steps`` more steps.
         short_k_fraction: once quantizing, the fraction of each batch still drawn with
             ``k <= warmup_k``. Long horizons alone barely penalise merging two
             neighbouring states, so as the KL grows the codes of neighbours would merge;
