@@ -84,6 +84,7 @@ def test_generality_tiny_runs_write_rows_over_seeds(tmp_path):
     assert maze["met"] is False and maze["exo_ignoring"] is None
     for seed_row in maze["per_seed"]:
         assert set(seed_row) >= {"seed", "missed", "problems", "markov", "markov_message"}
+        assert seed_row["restarted_at"] is None or seed_row["restarted_at"] > 0
         assert seed_row["threads"] == torch.get_num_threads() and seed_row["reference_ms"] > 0
     assert np.isfinite(house_row["exo_ignoring"]) and house_row["targets"]["exo_ignoring"] == 90
     assert (
