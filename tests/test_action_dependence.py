@@ -12,7 +12,6 @@ from acstate_wrapper.checkpoint import load_model, save_model
 from acstate_wrapper.data import Trajectory
 from acstate_wrapper.jobs.discover import inputs_record
 from acstate_wrapper.jobs.reports import inputs_lines
-from acstate_wrapper.nn.encoders import STD_FLOOR, EncoderConfig, build_encoder
 from acstate_wrapper.training.action_dependence import (
     MIN_INPUT_WEIGHT,
     ActionDependence,
@@ -115,45 +114,3 @@ def test_training_weighs_the_inputs_and_checkpoints_keep_the_weights(
 def test_weigh_inputs_names_its_choices() -> None:
     with pytest.raises(ValueError, match="weigh_inputs"):
         TrainConfig(weigh_inputs="sometimes")
-
-
-def test_per_channel_statistics_give_every_pixel_of_a_channel_one_gain() -> None:
-    """Images standardised per colour channel: one mean and spread per channel, whatever
-    each pixel's own spread; inputs without channels refuse it."""
-    rng = np.random.default_rng(0)
-    frames = rng.random((256, 8, 8, 3)).astype(np.float32)
-    frames[:, 0, 0, :] = 0.5  # a constant pixel would get a gain of 1 / STD_FLOOR
-    encoder = build_encoder((8, 8, 3), 0.0, 1.0, EncoderConfig(kind="cnn"))
-    encoder.fit_statistics(torch.from_numpy(frames))
-    assert encoder.inv_std[0, 0, 0] > 2 * encoder.inv_std[0, 4, 4]
-    encoder.fit_statistics(torch.from_numpy(frames), per_channel=True)
-    for channel in range(3):
-        values = frames[..., channel]
-        assert torch.allclose(encoder.mean[channel], torch.tensor(float(values.mean())))
-        gain = 1.0 / (values.std() + STD_FLOOR)
-        assert torch.allclose(encoder.inv_std[channel], torch.tensor(float(gain)))
-    vectors = build_encoder((4,), 0.0, 1.0, EncoderConfig(kind="mlp"))
-    with pytest.raises(ValueError, match="no colour channels"):
-        vectors.fit_statistics(torch.zeros(8, 4), per_channel=True)
-
-
-@pytest.mark.filterwarnings("ignore::acstate_wrapper.training.evaluation.DiscoveryWarning")
-def test_the_narrow_restart_standardises_images_per_channel_then_weighs() -> None:
-    """Frames of pure noise, each pixel with a spread of its own: the warm-up stays at
-    chance and restarts narrow, which shares one gain among a channel's pixels (the
-    weights are all 1: nothing depends on the action)."""
-    rng = np.random.default_rng(0)
-    spread = rng.uniform(5, 120, size=(8, 8, 3))
-    frames = np.clip(128 + spread * rng.standard_normal((400, 8, 8, 3)), 0, 255)
-    actions = rng.integers(3, size=399)
-    part = Trajectory(
-        frames.astype(np.uint8), actions, 3, np.ones(399, bool), np.arange(399, 0, -1)
-    )
-    config = TrainConfig(steps=40, batch_size=16, max_k=2, eval_every=10, num_threads=1)
-    result = train(part, config, progress=False)
-    assert result.restarted_at is not None
-    assert torch.all(result.action_dependence.weights() == 1.0)
-    inv_std = result.model.encoder.inv_std
-    assert torch.allclose(inv_std, inv_std[:, :1, :1].expand_as(inv_std))
-    unrestarted = train(part, dataclasses.replace(config, narrow_restart=False), progress=False)
-    assert unrestarted.model.encoder.inv_std.std() > 0.1 * unrestarted.model.encoder.inv_std.mean()

@@ -18,6 +18,15 @@ whitened nearest-mean code assignment, and none did better held out (98.1%, 98.0
 98.4% against 98.5%; the keypoints took six times as long). Every one is right on the
 training block; what is left is generalisation to unseen arrangements of the noise
 (``benchmarks/results/NOTES.md``, "Encoders for noise over the agent").
+
+Why images too are standardised per pixel, not per colour channel (which would keep
+the gain a CNN's shared filters see the same everywhere): one gain per channel at the
+narrow restart was measured (NOTES, session 17). Its features generalised better on
+MiniGridEmpty8x8Overlay (a held-out frame's nearest training frame had its state for 87%
+of frames against 74%, seed 0) and all 5 seeds left chance (62.1% mean held out against
+48.3%), but seed 0 of MiniGridEmpty8x8Panel and of MiniGridEmpty8x8Shift then stayed
+at chance, where a gain per pixel leaves it (74.1% and 46.4%), and Shift's seed 1 fell
+from 56.9% to 46.7%: the per-pixel gains give the narrow phase its first gradient.
 """
 
 from __future__ import annotations
@@ -106,18 +115,7 @@ class _Scaled(nn.Module):
     its change is too small against the bottleneck's noise for the inverse loss to
     find it (training sits at ``log(n_actions)``). Standardised, the rare elements
     that move stand out. Until fitted, the mean is 0 and the spread 1.
-
-    Images can share one mean and spread per colour channel instead (``per_channel``):
-    the narrow restart does (see ``TrainConfig.narrow_restart``), because a gain per
-    pixel breaks what a CNN's shared filters rely on. On MiniGridEmpty8x8Overlay, after
-    1,200 narrow steps, the nearest training frame's state was right for 87% of held-out
-    frames with one gain per channel and 74% with one per pixel (seed 0,
-    ``benchmarks/results/NOTES.md``, session 17).
     """
-
-    channel_axes: tuple[int, ...] | None = None
-    """The axes of a prepared batch that one colour channel spans (batch included), for
-    statistics shared by every pixel of a channel; None: the input has no channels."""
 
     def __init__(self, obs_shape: tuple[int, ...], low: float, high: float) -> None:
         super().__init__()
@@ -140,23 +138,12 @@ class _Scaled(nn.Module):
         return self.scaled(obs)
 
     @torch.no_grad()
-    def fit_statistics(
-        self, obs: torch.Tensor, from_prepared: bool = False, per_channel: bool = False
-    ) -> None:
+    def fit_statistics(self, obs: torch.Tensor, from_prepared: bool = False) -> None:
         """Set the per-element mean and spread from a sample of raw observations (or of
-        :meth:`prepared`'s output, with ``from_prepared``); ``per_channel``: one mean and
-        spread per colour channel, shared by its pixels (images only; the buffers keep
-        their per-element shape, so checkpoints do not change)."""
+        :meth:`prepared`'s output, with ``from_prepared``)."""
         x = obs if from_prepared else self.prepared(obs)
-        axes: tuple[int, ...] = (0,)
-        if per_channel:
-            if self.channel_axes is None:
-                raise ValueError(f"{type(self).__name__} inputs have no colour channels")
-            axes = self.channel_axes
-        mean = x.mean(axes, keepdim=True)[0]
-        spread = x.std(axes, unbiased=False, keepdim=True)[0]
-        self.mean.copy_(mean.expand_as(self.mean))
-        self.inv_std.copy_((1.0 / (spread + STD_FLOOR)).expand_as(self.inv_std))
+        self.mean.copy_(x.mean(0))
+        self.inv_std.copy_(1.0 / (x.std(0, unbiased=False) + STD_FLOOR))
 
     @torch.no_grad()
     def weigh_inputs(self, weights: torch.Tensor) -> None:
@@ -196,8 +183,6 @@ class MLPEncoder(_Scaled):
 
 class CNNEncoder(_Scaled):
     """A small strided CNN for (H, W, C) images, pooled to ``cnn_input`` pixels first."""
-
-    channel_axes = (0, 2, 3)
 
     def __init__(self, obs_shape: tuple[int, ...], low: float, high: float, config: EncoderConfig):
         super().__init__(obs_shape, low, high)

@@ -115,9 +115,8 @@ class TrainConfig:
             self-diagnosis' threshold), restart it once, narrow: from the initial
             weights, on one-step pairs only and without bottleneck noise, where a small
             agent under large moving distractors, or the right tile among many, gives
-            the strongest gradient; an image's input standardised per colour channel
-            rather than per pixel, and weighed by its action dependence
-            (``weigh_inputs="restart"``). The codebook starts once that loss
+            the strongest gradient, and with the inputs weighed by their action
+            dependence (``weigh_inputs="restart"``). The codebook starts once that loss
             has left chance and stopped falling; then training goes on as usual. The
             warm-up's fractions and ``steps`` count again from the restart, so a run can
             take up to ``warmup_limit`` x ``steps`` more steps.
@@ -622,7 +621,8 @@ class Trainer:
         if may_restart and self._warm_up_at_chance():
             self.restarted_at = step
             self._reinitialise()
-            self._restandardise()
+            if config.weigh_inputs == "restart":  # the stronger prior, now it is needed
+                self._weigh_inputs()
             self._set_narrow(True)
             return
         if self.narrow:
@@ -642,22 +642,6 @@ class Trainer:
         for name, parameter in self.model.named_parameters():
             parameter.copy_(fresh[name])
         self.optimiser = _optimiser(self.model, self.config.lr)
-
-    @torch.no_grad()
-    def _restandardise(self) -> None:
-        """At the narrow restart, the stronger priors on the encoder's input, now they are
-        needed: an image's statistics pooled per colour channel (a CNN's filters are
-        shared by every pixel, so each pixel must keep the same gain: with a gain of its
-        own, a translucent sprite's colour no longer cancels in a local contrast), then
-        the action-dependence weights (``weigh_inputs``). Measured on
-        MiniGridEmpty8x8Overlay (``benchmarks/results/NOTES.md``, session 17)."""
-        encoder, pairs = self.model.encoder, self.train_pairs
-        refit = encoder.channel_axes is not None
-        if refit:
-            encoder.fit_statistics(pairs.spread_sample(), pairs.prepared, per_channel=True)
-        weighed_before = self.config.weigh_inputs == "always" and not refit
-        if self.config.weigh_inputs != "never" and not weighed_before:
-            self._weigh_inputs()
 
     def _set_narrow(self, narrow: bool) -> None:
         """Enter or leave the narrow warm-up: its horizons, probes and plateau."""
