@@ -420,7 +420,8 @@ def _add_reseed_argument(parser: argparse.ArgumentParser) -> None:
         "--no-reseed",
         action="store_true",
         help="collect each run under its one seed (default: 16 parts of each run start from "
-        "seeds of their own, so exogenous noise drawn per seeded reset varies); for an env "
+        "seeds of their own, cutting an episode that runs on past its part, so exogenous "
+        "noise drawn per seeded reset varies); for an env "
         "whose controllable layout follows the reset seed",
     )
 

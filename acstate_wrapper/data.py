@@ -401,6 +401,15 @@ steps, seed 0, one torch thread): FrozenLakeOverlay 98.50% held-out accuracy and
 9.29% with one seed per run, 99.73% and 5.03% reseeding every episode, 99.97% and 0.31%
 in 16 parts; FrozenLakePanel 11 codes for 11 states with one seed, 13 reseeding every
 episode, 11 in 16 parts."""
+PART_GRACE = 0.25
+"""How long, as a fraction of a part, a part's last episode may run past the part's end
+before collection cuts it there (a truncation, as a time limit would) to start the next
+part. An env whose episodes rarely end would otherwise show one draw of its seeded noise
+for the whole run: CliffWalking's random walk ends 1-6 episodes in 20,000 steps, and
+CliffWalkingOverlay, seed 4, scored 92.5% held out (99.8% on its training block) on 2-6
+overlay colourings, 99.0% with a cut at every part's end. A quarter of a part is longer
+than the time limits of the suite's MiniGrid, FrozenLake and Taxi runs (at most 256
+steps against 312), whose data stay as they were."""
 
 
 def collect_random(
@@ -421,10 +430,12 @@ def collect_random(
     With ``reseed`` (the default) the run is cut into :data:`RESEEDED_RUNS` parts, each
     started from its own seed drawn from ``seed``'s stream, as the sub-envs of a vector
     env are seeded: the first episode end after every ``n_steps // RESEEDED_RUNS`` steps
-    resets with a fresh seed, the others with none (the noise keeps running). An
-    exogenous process whose parameters are drawn once per seeded reset (an overlay's
-    colours, a background video) then takes several values across the data instead of
-    one for the whole run, which an encoder would take as fixed and fail on a fresh run.
+    resets with a fresh seed, the others with none (the noise keeps running); an episode
+    still running :data:`PART_GRACE` of a part after the part's end is cut there
+    (marked like a truncation). An exogenous process whose parameters are drawn once per
+    seeded reset (an overlay's colours, a background video) then takes several values
+    across the data instead of one for the whole run, which an encoder would take as
+    fixed and fail on a fresh run.
     Pass ``reseed=False`` for an env whose controllable layout follows the reset seed.
     """
     n_actions = discrete_action_count(env.action_space)
@@ -440,18 +451,21 @@ def collect_random(
     rng = np.random.default_rng(action_stream)
     episode_seeds = np.random.default_rng(episode_stream)
     part = max(1, n_steps // RESEEDED_RUNS)
+    cut_after = part + int(PART_GRACE * part)
     obs, info = env.reset(seed=seed)
     recorder = TrajectoryRecorder(obs, info, n_steps, n_actions)
     part_start = 0
     for t in tqdm(range(1, n_steps + 1), desc="collecting", disable=not progress, leave=False):
         action = int(rng.integers(n_actions)) if policy is None else int(policy(obs, rng))
         obs, _, terminated, truncated, info = env.step(action)
-        if terminated or truncated:
+        part_over = reseed and t - part_start >= part
+        ended = terminated or truncated or (part_over and t - part_start >= cut_after)
+        if ended:
             next_seed = None
-            if reseed and t - part_start >= part:
+            if part_over:
                 next_seed, part_start = int(episode_seeds.integers(2**31)), t
             obs, info = env.reset(seed=next_seed)
-        recorder.add(action, policy is None, obs, info, episode_start=terminated or truncated)
+        recorder.add(action, policy is None, obs, info, episode_start=ended)
     recorder.close_episodes()
     return recorder.trajectory()
 

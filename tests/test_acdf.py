@@ -156,8 +156,11 @@ def test_cycles_env_matches_its_construction(construction):
     n = len(table)
     np.testing.assert_array_equal(traj.observations[:, :n].argmax(1), traj.endo_states)
     np.testing.assert_array_equal(traj.observations[:, n], traj.exo_states)
-    np.testing.assert_array_equal(table[traj.endo_states[:-1], traj.actions], traj.endo_states[1:])
-    flips = np.mean(traj.exo_states[1:] != traj.exo_states[:-1])
+    steps = traj.horizon > 0  # not across the resets that start each part of the run
+    np.testing.assert_array_equal(
+        table[traj.endo_states[:-1], traj.actions][steps], traj.endo_states[1:][steps]
+    )
+    flips = np.mean((traj.exo_states[1:] != traj.exo_states[:-1])[steps])
     assert 0.22 < flips < 0.28  # flips with probability 0.25 each step
     _, info = env.reset(seed=0, options={"endo_state": n - 1})
     assert info["endo_state"] == n - 1

@@ -336,7 +336,8 @@ def _pixel_trajectory(steps: int, seed: int = 0):
     from acstate_wrapper.data import collect_random
 
     env = gym.make(MAZE, tile_size=32, num_exo=2, max_episode_steps=25)
-    return env, collect_random(env, steps, seed=seed, progress=False)
+    # one seed per run: episodes of exactly 25 steps, no part of the run cut short
+    return env, collect_random(env, steps, seed=seed, progress=False, reseed=False)
 
 
 def test_minari_round_trip_is_lossless_for_images(minari, tmp_path):

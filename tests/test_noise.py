@@ -164,6 +164,26 @@ def test_collection_reseeds_each_part_of_a_run_so_noise_drawn_per_reset_varies()
     assert episode_colours(reseed=True)[0] == reseeded  # and the seeds are the run's
 
 
+def test_collection_cuts_an_episode_that_runs_past_its_part_so_the_noise_still_varies():
+    from acstate_wrapper.data import PART_GRACE, RESEEDED_RUNS, collect_random
+
+    env = Overlay(SpyFrames(), num_sprites=2)  # its episodes never end
+    part = 40
+    trajectory = collect_random(env, part * RESEEDED_RUNS, seed=3, progress=False)
+    cuts = np.flatnonzero(trajectory.horizon == 0)  # each part's last step
+    length = part + int(PART_GRACE * part)
+    np.testing.assert_array_equal(cuts, np.arange(length, len(trajectory), length) - 1)
+    assert trajectory.endo_states[cuts + 1].tolist() == [0] * len(cuts)  # a reset each
+    plain = {(30, 30, 30), (255, 255, 255)}
+    colours = {
+        frozenset(map(tuple, np.unique(frame.reshape(-1, 3), axis=0))) - plain
+        for frame in trajectory.observations[np.r_[0, cuts + 1]]
+    }
+    assert len(colours) == len(cuts) + 1  # every part draws its own colours
+    one_seed = collect_random(env, part * RESEEDED_RUNS, seed=3, progress=False, reseed=False)
+    assert (one_seed.horizon > 0).all()  # without reseeding the episode runs on
+
+
 def test_shift_moves_changes_and_removes_the_noise():
     def after_shift(mode: str | None) -> np.ndarray:
         base = Overlay(SpyFrames(), num_sprites=4)
