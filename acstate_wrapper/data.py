@@ -407,9 +407,9 @@ before collection cuts it there (a truncation, as a time limit would) to start t
 part. An env whose episodes rarely end would otherwise show one draw of its seeded noise
 for the whole run: CliffWalking's random walk ends 1-6 episodes in 20,000 steps, and
 CliffWalkingOverlay, seed 4, scored 92.5% held out (99.8% on its training block) on 2-6
-overlay colourings, 99.0% with a cut at every part's end. A quarter of a part is longer
-than the time limits of the suite's MiniGrid, FrozenLake and Taxi runs (at most 256
-steps against 312), whose data stay as they were."""
+overlay colourings, 99.0% with a cut at every part's end. At 20,000 steps a quarter of a
+part (312 steps) is longer than the time limits of the suite's MiniGrid 8x8, FrozenLake
+and Taxi ids (at most 256 steps), whose runs are then cut nowhere."""
 
 
 def collect_random(
