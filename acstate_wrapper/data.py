@@ -409,7 +409,8 @@ for the whole run: CliffWalking's random walk ends 1-6 episodes in 20,000 steps,
 CliffWalkingOverlay, seed 4, scored 92.5% held out (99.8% on its training block) on 2-6
 overlay colourings, 99.0% with a cut at every part's end. At 20,000 steps a quarter of a
 part (312 steps) is longer than the time limits of the suite's MiniGrid 8x8, FrozenLake
-and Taxi ids (at most 256 steps), whose runs are then cut nowhere."""
+and Taxi ids (at most 256 steps), whose 20,000-step runs are then cut nowhere (their
+3,000-step held-out runs, in parts of 187 steps, gain one or two cuts)."""
 
 
 def collect_random(
