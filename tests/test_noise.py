@@ -141,6 +141,13 @@ def test_panel_never_steps_the_agent_env_with_a_copy_action():
     assert agreement < 0.4
 
 
+def _sprite_colours(frame: np.ndarray) -> frozenset:
+    """The colours of a :class:`SpyFrames` frame other than its floor and agent: the
+    overlay's sprites."""
+    plain = {(30, 30, 30), (255, 255, 255)}
+    return frozenset(map(tuple, np.unique(frame.reshape(-1, 3), axis=0))) - plain
+
+
 def test_collection_reseeds_each_part_of_a_run_so_noise_drawn_per_reset_varies():
     from acstate_wrapper.data import RESEEDED_RUNS, collect_random
 
@@ -148,9 +155,8 @@ def test_collection_reseeds_each_part_of_a_run_so_noise_drawn_per_reset_varies()
         env = Overlay(gym.wrappers.TimeLimit(SpyFrames(), max_episode_steps=10), num_sprites=2)
         steps = 20 * RESEEDED_RUNS  # parts of 20 steps: every second episode reseeded
         trajectory = collect_random(env, steps, seed=3, progress=False, reseed=reseed)
-        plain = {(30, 30, 30), (255, 255, 255)}  # the floor and the agent
         return [
-            frozenset(map(tuple, np.unique(frame.reshape(-1, 3), axis=0))) - plain
+            _sprite_colours(frame)
             for frame in trajectory.observations[:-1:10]  # every episode's first frame
         ], trajectory.actions
 
@@ -174,11 +180,7 @@ def test_collection_cuts_an_episode_that_runs_past_its_part_so_the_noise_still_v
     length = part + int(PART_GRACE * part)
     np.testing.assert_array_equal(cuts, np.arange(length, len(trajectory), length) - 1)
     assert trajectory.endo_states[cuts + 1].tolist() == [0] * len(cuts)  # a reset each
-    plain = {(30, 30, 30), (255, 255, 255)}
-    colours = {
-        frozenset(map(tuple, np.unique(frame.reshape(-1, 3), axis=0))) - plain
-        for frame in trajectory.observations[np.r_[0, cuts + 1]]
-    }
+    colours = {_sprite_colours(frame) for frame in trajectory.observations[np.r_[0, cuts + 1]]}
     assert len(colours) == len(cuts) + 1  # every part draws its own colours
     one_seed = collect_random(env, part * RESEEDED_RUNS, seed=3, progress=False, reseed=False)
     assert (one_seed.horizon > 0).all()  # without reseeding the episode runs on
