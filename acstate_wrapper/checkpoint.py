@@ -52,8 +52,13 @@ from safetensors.torch import save_file
 
 from acstate_wrapper import __version__
 from acstate_wrapper.nn.bottleneck import QUANTIZERS, BottleneckConfig
-from acstate_wrapper.nn.encoders import ENCODER_KINDS, EncoderConfig, default_encoder_kind
-from acstate_wrapper.nn.heads import HEAD_KINDS, TARGET_SIDE
+from acstate_wrapper.nn.encoders import (
+    ENCODER_KINDS,
+    EncoderConfig,
+    default_encoder_kind,
+    image_layout,
+)
+from acstate_wrapper.nn.heads import HEAD_KINDS, target_pool
 from acstate_wrapper.nn.model import ACStateModel, ModelConfig
 from acstate_wrapper.run_folder import atomic_folder
 from exo_envs.validation import check_choice, check_float, check_int
@@ -233,21 +238,22 @@ def parameter_bound(config: ModelConfig) -> int:
     shape, enc, neck = config.obs_shape, config.encoder, config.bottleneck
     size = math.prod(shape)
     image = len(shape) == 3
+    layout = image_layout(shape)
     kind = default_encoder_kind(shape) if enc.kind == "auto" else enc.kind
     first = size  # the widest input any first layer reads
     n_tiles = 1
-    if kind == "cnn" and image:
-        pool = max(1, max(shape[0], shape[1]) // enc.cnn_input)
-        first = shape[2] * (shape[0] // pool + 1) * (shape[1] // pool + 1)
+    if kind == "cnn" and layout is not None:
+        pool = max(1, max(layout.height, layout.width) // enc.cnn_input)
+        first = layout.channels * (layout.height // pool + 1) * (layout.width // pool + 1)
     elif kind == "tiles" and len(shape) >= 2:
         tile = enc.tile_width or shape[0]
         n_tiles = max(1, shape[1] // tile)
         pool = max(1, max(shape[0], tile) // enc.token_pool) if image else 1
         first = (shape[0] // pool + 1) * (tile // pool + 1) * (shape[2] if image else 1)
     target = size
-    if image:
-        pool = max(1, -(-shape[0] // TARGET_SIDE))
-        target = shape[2] * (shape[0] // pool + 1) * (shape[1] // pool + 1)
+    if image and layout is not None:
+        pool = target_pool(layout)
+        target = layout.channels * (layout.height // pool + 1) * (layout.width // pool + 1)
     width = max(
         enc.hidden, enc.out_dim, enc.token_dim, config.head_hidden, config.k_embedding,
         2 * neck.latent_dim + config.k_embedding, config.n_actions, 64,

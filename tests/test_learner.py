@@ -13,13 +13,25 @@ import pytest
 import torch
 
 import exo_envs  # noqa: F401
-from acstate_wrapper.checkpoint import CheckpointError, load_model, model_digest, save_model
+from acstate_wrapper.checkpoint import (
+    CheckpointError,
+    load_model,
+    model_digest,
+    parameter_bound,
+    save_model,
+)
 from acstate_wrapper.data import Trajectory, collect_random, sample_pairs, segment_horizon
 from acstate_wrapper.jobs.discover import discover, score
 from acstate_wrapper.jobs.reports import warm_up_lines
 from acstate_wrapper.metrics import evaluate_codes
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
-from acstate_wrapper.nn.encoders import MIN_TOKEN_WEIGHT, EncoderConfig, default_encoder_kind
+from acstate_wrapper.nn.encoders import (
+    MIN_TOKEN_WEIGHT,
+    CNNEncoder,
+    EncoderConfig,
+    default_encoder_kind,
+)
+from acstate_wrapper.nn.model import ACStateModel, ModelConfig
 from acstate_wrapper.training import pairs
 from acstate_wrapper.training.evaluation import DiscoveryWarning, TrainDiagnosis
 from acstate_wrapper.training.trainer import MemorisationWarning, TrainConfig, train
@@ -252,7 +264,36 @@ def test_default_encoder_kinds():
     assert default_encoder_kind((80, 720, 3)) == "tiles"
     assert default_encoder_kind((64, 64, 3)) == "cnn"
     assert default_encoder_kind((17,)) == "mlp"
+    assert default_encoder_kind((8, 8)) == "mlp"  # a small grid: read whole
+    assert default_encoder_kind((48, 48)) == "cnn"  # a grey frame
+    assert default_encoder_kind((4, 84, 84)) == "cnn"  # a stack of grey frames, not 21 tiles
+    assert default_encoder_kind((3, 80, 720)) == "cnn"
     assert BottleneckConfig(quantizer="fsq", fsq_levels=(4, 3)).num_codes == 12
+
+
+def test_the_cnn_reads_channels_first_and_grey_images_as_it_reads_rgb_frames():
+    """A (C, H, W) stack and a grey (H, W) frame reach the convolutions as the same
+    [B, C, H, W] input as their (H, W, C) form, so the same weights give the same
+    features (read as (H, W, C), a (4, 84, 84) stack would be 21 tiles of 4x4 pixels);
+    the checkpoint's allocation bound covers each layout."""
+    config = EncoderConfig()
+    frames = torch.randint(0, 256, (5, 48, 48, 4), dtype=torch.uint8)
+    last = CNNEncoder((48, 48, 4), 0.0, 255.0, config)
+    first = CNNEncoder((4, 48, 48), 0.0, 255.0, config)
+    first.load_state_dict(last.state_dict())
+    # the same up to float rounding: a permuted (channels-last) batch takes other kernels
+    torch.testing.assert_close(last(frames), first(frames.permute(0, 3, 1, 2).contiguous()))
+    grey = CNNEncoder((48, 48), 0.0, 255.0, config)
+    one = CNNEncoder((48, 48, 1), 0.0, 255.0, config)
+    grey.load_state_dict(one.state_dict())
+    torch.testing.assert_close(one(frames[..., :1]), grey(frames[..., 0]))
+    for shape in ((4, 84, 84), (48, 48), (96, 96, 3)):
+        model_config = ModelConfig(
+            obs_shape=shape, obs_dtype="uint8", obs_low=0.0, obs_high=255.0, n_actions=3, max_k=4
+        )
+        model = ACStateModel(model_config)
+        assert isinstance(model.encoder, CNNEncoder)
+        assert sum(p.numel() for p in model.parameters()) <= parameter_bound(model_config)
 
 
 def test_discovery_without_ground_truth_trains_saves_and_reports(tmp_path):

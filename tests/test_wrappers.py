@@ -232,6 +232,21 @@ def test_mismatched_observation_space_names_both_spaces(checkpoint):
         ACStateObservation(gym.make("FrozenLake-v1"), checkpoint)
 
 
+def test_pretraining_on_observations_that_are_not_a_box_names_a_fix_that_works():
+    discrete = gym.make("FrozenLake-v1")
+    with pytest.raises(TypeError, match=r"got Discrete\(16\); one-hot them first"):
+        ACStateObservation(discrete, pretrain_steps=300, progress=False)
+    assert isinstance(gym.wrappers.FlattenObservation(discrete).observation_space, gym.spaces.Box)
+    # a Dict whose text entry FlattenObservation cannot flatten: keep its image instead
+    space = gym.spaces.Dict({"image": gym.spaces.Box(0, 255, (7, 7, 3), np.uint8),
+                             "mission": gym.spaces.Text(8)})  # fmt: skip
+    env = gym.wrappers.TransformObservation(discrete, lambda o: space.sample(), space)
+    with pytest.raises(TypeError, match=r"keep one Box entry \('image'\).*TransformObservation"):
+        ACStateObservation(env, pretrain_steps=300, progress=False)
+    kept = gym.wrappers.TransformObservation(env, lambda obs: obs["image"], space["image"])
+    assert kept.observation_space == space["image"]
+
+
 def test_non_discrete_actions_rejected_when_pretraining():
     with pytest.raises(TypeError, match=r"Discrete action space.*Box\(-2.0, 2.0"):
         ACStateObservation(gym.make("Pendulum-v1"), pretrain_steps=300, progress=False)

@@ -19,6 +19,27 @@ from acstate_wrapper.training.trainer import TrainConfig, train
 from exo_envs.validation import check_int
 
 
+def box_observation_fix(space: spaces.Space) -> str:
+    """How to turn observations of ``space`` (not a ``Box``) into ones AC-State encodes.
+
+    Example:
+        >>> box_observation_fix(spaces.Discrete(16))
+        'one-hot them first: gymnasium.wrappers.FlattenObservation(env)'
+    """
+    if isinstance(space, spaces.Dict):
+        boxes = [key for key, entry in space.spaces.items() if isinstance(entry, spaces.Box)]
+        if boxes:
+            return (
+                f"keep one Box entry ({', '.join(map(repr, boxes))}) first, e.g. "
+                f"gymnasium.wrappers.TransformObservation(env, lambda obs: obs[{boxes[0]!r}], "
+                f"env.observation_space[{boxes[0]!r}]) (for MiniGrid: "
+                "minigrid.wrappers.ImgObsWrapper, after RGBImgObsWrapper for pixels)"
+            )
+    if isinstance(space, spaces.Discrete):
+        return "one-hot them first: gymnasium.wrappers.FlattenObservation(env)"
+    return "flatten them first: gymnasium.wrappers.FlattenObservation(env)"
+
+
 def _env_copy(env: gym.Env) -> gym.Env:
     """A fresh env like ``env`` (from its spec when that rebuilds it, else a deep copy)."""
     if env.spec is not None:
@@ -72,8 +93,8 @@ def pretrain_encoder(
     discrete_action_count(env.action_space, "pretraining an AC-State encoder")
     if not isinstance(env.observation_space, spaces.Box):
         raise TypeError(
-            f"AC-State encodes Box observations, got {env.observation_space}; flatten or "
-            "select the image first (e.g. gymnasium.wrappers.FlattenObservation)"
+            f"AC-State encodes Box observations, got {env.observation_space}; "
+            + box_observation_fix(env.observation_space)
         )
     n_steps = check_int(n_steps, "pretrain_steps", low=2)
     config = config or TrainConfig()

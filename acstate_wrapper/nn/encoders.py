@@ -5,11 +5,17 @@ with the observation space's bounds, then standardised per element) to
 ``float32[B, out_dim]`` features that the bottleneck then turns into a discrete code.
 :func:`default_encoder_kind` picks one from the observation shape:
 
-* 1-D vectors (or anything else that is not 2-D/3-D) -> ``"mlp"``;
-* 2-D grids or 3-D images made of several square tiles side by side (width a multiple
-  of the height) -> ``"tiles"``: one token per tile, the prior that lets AC-State pick
-  out the controlled maze among exogenous ones cheaply;
-* other images -> ``"cnn"``.
+* 1-D vectors (or anything else that is not 2-D/3-D), and 2-D grids smaller than
+  :data:`MIN_IMAGE_SIDE` a side -> ``"mlp"``;
+* 2-D grids or channels-last images made of several square tiles side by side (width a
+  multiple of the height) -> ``"tiles"``: one token per tile, the prior that lets
+  AC-State pick out the controlled maze among exogenous ones cheaply;
+* other images -> ``"cnn"``: ``(H, W, C)`` frames (Gymnasium's renders), ``(C, H, W)``
+  (PyTorch's layout, and a stack of grey frames such as ``FrameStackObservation``'s) and
+  larger ``(H, W)`` grey images, read as :func:`image_layout` says. Grey frames went to
+  the MLP before: on grey 48x48 FrozenLakeOverlay frames the CNN holds 100.00% and
+  99.77% held out at 0.18% and 2.15% DDE (seeds 0, 1), the MLP 99.17% and 98.77% at 9.63%
+  and 11.96% (``benchmarks/results/NOTES.md``, session 19).
 
 Why a plain CNN for noise that overlaps the agent: with translucent squares over a
 FrozenLake frame (``ExoEnvs/FrozenLakeOverlay-v0``, 20,000 samples, seed 0) it was
@@ -75,15 +81,58 @@ class EncoderConfig:
     cnn_channels: tuple[int, int, int, int] = (16, 32, 64, 64)
 
 
+MIN_IMAGE_SIDE = 16
+"""A 2-D observation at least this many elements a side (and not a row of tiles) is a
+grey image for the CNN; a smaller grid is read whole by the MLP."""
+
+
+@dataclass(frozen=True)
+class ImageLayout:
+    """Where an image observation keeps its height, width and channels."""
+
+    height: int
+    width: int
+    channels: int
+    channels_first: bool
+
+    def nchw(self, x: torch.Tensor) -> torch.Tensor:
+        """A batch of such observations as ``[B, C, H, W]``."""
+        if x.dim() == 3:  # (B, H, W) grey
+            return x.unsqueeze(1)
+        return x if self.channels_first else x.permute(0, 3, 1, 2)
+
+
+def image_layout(obs_shape: tuple[int, ...]) -> ImageLayout | None:
+    """How observations of ``obs_shape`` read as images; None unless 2-D or 3-D.
+
+    A 3-D shape is channels first when its first axis is strictly its shortest (how SB3
+    tells ``(C, H, W)`` from ``(H, W, C)``): ``(4, 84, 84)`` is four grey frames, ``(48,
+    48, 3)`` and ``(80, 720, 3)`` are RGB frames.
+
+    Example:
+        >>> image_layout((4, 84, 84)), image_layout((17,))
+        (ImageLayout(height=84, width=84, channels=4, channels_first=True), None)
+    """
+    if len(obs_shape) == 2:
+        return ImageLayout(obs_shape[0], obs_shape[1], 1, False)
+    if len(obs_shape) != 3:
+        return None
+    if obs_shape[0] < min(obs_shape[1], obs_shape[2]):
+        return ImageLayout(obs_shape[1], obs_shape[2], obs_shape[0], True)
+    return ImageLayout(obs_shape[0], obs_shape[1], obs_shape[2], False)
+
+
 def default_encoder_kind(obs_shape: tuple[int, ...]) -> str:
     """The encoder kind that suits observations of ``obs_shape`` (see module docstring)."""
-    if len(obs_shape) in (2, 3):
-        height, width = obs_shape[0], obs_shape[1]
-        if height > 0 and width % height == 0 and width // height > 1:
-            return "tiles"
-        if len(obs_shape) == 3:
-            return "cnn"
-    return "mlp"
+    layout = image_layout(obs_shape)
+    if layout is None:
+        return "mlp"
+    height, width = layout.height, layout.width
+    if not layout.channels_first and height > 0 and width % height == 0 and width // height > 1:
+        return "tiles"
+    if len(obs_shape) == 2 and min(height, width) < MIN_IMAGE_SIDE:
+        return "mlp"
+    return "cnn"
 
 
 def build_encoder(
@@ -93,8 +142,6 @@ def build_encoder(
     kind = default_encoder_kind(obs_shape) if config.kind == "auto" else config.kind
     if kind not in ENCODER_KINDS:
         raise ValueError(f"unknown encoder kind {kind!r}; use 'auto' or one of {ENCODER_KINDS}")
-    if kind == "cnn" and len(obs_shape) != 3:
-        raise ValueError(f"the cnn encoder needs (H, W, C) images, got shape {obs_shape}")
     if kind == "tiles" and len(obs_shape) not in (2, 3):
         raise ValueError(f"the tiles encoder needs (H, W) or (H, W, C) input, got {obs_shape}")
     builder = {"mlp": MLPEncoder, "cnn": CNNEncoder, "tiles": TileTokenEncoder}[kind]
@@ -182,11 +229,16 @@ class MLPEncoder(_Scaled):
 
 
 class CNNEncoder(_Scaled):
-    """A small strided CNN for (H, W, C) images, pooled to ``cnn_input`` pixels first."""
+    """A small strided CNN for images (any :func:`image_layout`), pooled to ``cnn_input``
+    pixels first."""
 
     def __init__(self, obs_shape: tuple[int, ...], low: float, high: float, config: EncoderConfig):
         super().__init__(obs_shape, low, high)
-        height, width, channels = obs_shape
+        layout = image_layout(obs_shape)
+        if layout is None:
+            raise ValueError(f"the cnn encoder needs 2-D or 3-D images, got shape {obs_shape}")
+        self.layout = layout
+        height, width, channels = layout.height, layout.width, layout.channels
         self.pool = max(1, max(height, width) // config.cnn_input)
         c1, c2, c3, c4 = config.cnn_channels
         self.conv = nn.Sequential(
@@ -211,7 +263,7 @@ class CNNEncoder(_Scaled):
 
     def prepared(self, obs: torch.Tensor) -> torch.Tensor:
         """``[B, C, H', W']``: channels first, pooled (standardised after pooling: cheaper)."""
-        x = self.scaled(obs).permute(0, 3, 1, 2)
+        x = self.layout.nchw(self.scaled(obs))
         return F.avg_pool2d(x, self.pool) if self.pool > 1 else x
 
     def forward(self, obs: torch.Tensor, from_prepared: bool = False) -> torch.Tensor:

@@ -23,6 +23,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from acstate_wrapper.nn.encoders import ImageLayout, image_layout
+
 HEAD_KINDS = ("decoder", "forward", "projection", "latent_forward")
 
 TARGET_SIDE = 16
@@ -34,25 +36,31 @@ PROJECTION_DIM = 32
 class ReconstructionTarget(nn.Module):
     """Raw observations -> ``float32[B, size]``: scaled to [0, 1], images pooled.
 
-    2-D grids and vectors are kept at full resolution (they are small); ``(H, W, C)``
-    images are average-pooled by ``ceil(H / TARGET_SIDE)``.
+    2-D grids and vectors are kept at full resolution (they are small); 3-D images (either
+    :func:`~acstate_wrapper.nn.encoders.image_layout`) are average-pooled by
+    ``ceil(H / TARGET_SIDE)``.
     """
 
     def __init__(self, obs_shape: tuple[int, ...], low: float, high: float) -> None:
         super().__init__()
-        self.image = len(obs_shape) == 3
-        self.pool = max(1, -(-obs_shape[0] // TARGET_SIDE)) if self.image else 1
+        self.layout = image_layout(obs_shape) if len(obs_shape) == 3 else None
+        self.pool = target_pool(self.layout)
         self.low, self.scale = float(low), 1.0 / (high - low) if high > low else 1.0
         with torch.no_grad():
             self.size = self(torch.zeros(1, *obs_shape)).shape[1]
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         x = (obs.float() - self.low) * self.scale
-        if self.image:
-            x = x.permute(0, 3, 1, 2)
+        if self.layout is not None:
+            x = self.layout.nchw(x)
             if self.pool > 1:
                 x = F.avg_pool2d(x, self.pool, ceil_mode=True)
         return x.flatten(1)
+
+
+def target_pool(layout: ImageLayout | None) -> int:
+    """The pooling of :class:`ReconstructionTarget` for a 3-D image's ``layout`` (1: none)."""
+    return 1 if layout is None else max(1, -(-layout.height // TARGET_SIDE))
 
 
 def _mlp(in_dim: int, hidden: int, out_dim: int) -> nn.Sequential:
