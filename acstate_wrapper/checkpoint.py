@@ -243,8 +243,7 @@ def parameter_bound(config: ModelConfig) -> int:
     first = size  # the widest input any first layer reads
     n_tiles = 1
     if kind == "cnn" and layout is not None:
-        pool = max(1, max(layout.height, layout.width) // enc.cnn_input)
-        first = layout.channels * (layout.height // pool + 1) * (layout.width // pool + 1)
+        first = layout.pooled_size_bound(layout.cnn_pool(enc.cnn_input))
     elif kind == "tiles" and len(shape) >= 2:
         tile = enc.tile_width or shape[0]
         n_tiles = max(1, shape[1] // tile)
@@ -252,8 +251,7 @@ def parameter_bound(config: ModelConfig) -> int:
         first = (shape[0] // pool + 1) * (tile // pool + 1) * (shape[2] if image else 1)
     target = size
     if image and layout is not None:
-        pool = target_pool(layout)
-        target = layout.channels * (layout.height // pool + 1) * (layout.width // pool + 1)
+        target = layout.pooled_size_bound(target_pool(layout))
     width = max(
         enc.hidden, enc.out_dim, enc.token_dim, config.head_hidden, config.k_embedding,
         2 * neck.latent_dim + config.k_embedding, config.n_actions, 64,

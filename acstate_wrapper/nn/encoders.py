@@ -101,6 +101,14 @@ class ImageLayout:
             return x.unsqueeze(1)
         return x if self.channels_first else x.permute(0, 3, 1, 2)
 
+    def cnn_pool(self, cnn_input: int) -> int:
+        """The average pooling that brings the longer side down to about ``cnn_input``."""
+        return max(1, max(self.height, self.width) // cnn_input)
+
+    def pooled_size_bound(self, pool: int) -> int:
+        """At least the elements of one such image pooled by ``pool`` (either rounding)."""
+        return self.channels * (self.height // pool + 1) * (self.width // pool + 1)
+
 
 def image_layout(obs_shape: tuple[int, ...]) -> ImageLayout | None:
     """How observations of ``obs_shape`` read as images; None unless 2-D or 3-D.
@@ -239,7 +247,7 @@ class CNNEncoder(_Scaled):
             raise ValueError(f"the cnn encoder needs 2-D or 3-D images, got shape {obs_shape}")
         self.layout = layout
         height, width, channels = layout.height, layout.width, layout.channels
-        self.pool = max(1, max(height, width) // config.cnn_input)
+        self.pool = layout.cnn_pool(config.cnn_input)
         c1, c2, c3, c4 = config.cnn_channels
         self.conv = nn.Sequential(
             nn.Conv2d(channels, c1, 4, stride=2, padding=1),
