@@ -9,7 +9,10 @@ the frames show it, the frame cache, and the noise's independence from the actio
 
 from __future__ import annotations
 
+import os
 import runpy
+import signal
+import subprocess
 import sys
 from pathlib import Path
 
@@ -261,3 +264,28 @@ def test_opaque_sprites_hide_the_agent_in_some_frames():
     assert len(visible) == 1000 and visible.min() >= 0.0 and visible.max() <= 1.0
     assert 0.0 < np.mean(visible == 0) < 0.2
     assert np.mean(visible == 1) > 0.5  # mostly the agent is in plain view
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+def test_a_run_on_a_toy_text_env_stops_on_sigterm():
+    """Gymnasium's toy-text renderers start SDL, whose own handler would swallow SIGTERM
+    (`kill`, a scheduler's time limit): the process must still end on it."""
+    script = (
+        "import time, gymnasium as gym, exo_envs\n"
+        "env = gym.make('ExoEnvs/FrozenLakeOverlay-v0')\n"
+        "env.reset(seed=0); env.step(0)\n"  # the frames are drawn: SDL has started
+        "print('rendered', flush=True)\n"
+        "time.sleep(60)\n"
+    )
+    environment = {k: v for k, v in os.environ.items() if k != "SDL_NO_SIGNAL_HANDLERS"}
+    environment["SDL_VIDEODRIVER"] = "dummy"
+    child = subprocess.Popen(
+        [sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, env=environment
+    )
+    try:
+        assert child.stdout.readline().strip() == "rendered"
+        child.send_signal(signal.SIGTERM)
+        assert child.wait(timeout=20) == -signal.SIGTERM
+    finally:
+        child.kill()
+        child.wait()

@@ -18,6 +18,7 @@ Example:
 from __future__ import annotations
 
 import functools
+import os
 from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
 
@@ -59,6 +60,10 @@ STOCK_KEYS: dict[str, dict[str, int]] = {
 }
 """pygame key names for each stock family's actions, in the family's own action order."""
 
+NO_SDL_SIGNAL_HANDLERS = "SDL_NO_SIGNAL_HANDLERS"
+"""SDL's hint (read from the environment when SDL starts) to leave SIGINT and SIGTERM to
+the process: set by :func:`make_stock` unless the user has set it."""
+
 
 def make_stock(stock: str, stock_kwargs: Mapping[str, Any] | None = None) -> gym.Env:
     """``gym.make`` of a stock id (importing ``minigrid`` for ``MiniGrid-`` ids).
@@ -83,6 +88,9 @@ def make_stock(stock: str, stock_kwargs: Mapping[str, Any] | None = None) -> gym
     for family, deterministic in DETERMINISTIC_TOY_TEXT.items():
         if stock.startswith(family):
             kwargs = {**deterministic, **kwargs}
+    # Gymnasium's toy-text renderers start SDL, whose signal handlers would turn
+    # Ctrl-C and SIGTERM into window events nobody reads: a run could not be stopped
+    os.environ.setdefault(NO_SDL_SIGNAL_HANDLERS, "1")
     return gym.make(stock, disable_env_checker=True, **kwargs)
 
 
