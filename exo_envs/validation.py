@@ -24,6 +24,31 @@ from typing import Any
 
 import numpy as np
 
+MAX_NUM_EXO = 1024
+"""The most exogenous copies (mazes, carts) and reset actions an env accepts."""
+MAX_FRAME_BYTES = 64 << 20
+"""The largest pixel observation an env builds (64 MiB: 1,024 NineMaze mazes of
+80-pixel tiles take 19 MiB)."""
+
+
+def check_frame_bytes(shape: tuple[int, ...], settings: str, fix: str) -> None:
+    """Refuse ``uint8`` frames of ``shape`` over :data:`MAX_FRAME_BYTES` before anything
+    allocates one; ``settings`` names the arguments that made them, ``fix`` what to change.
+
+    Example:
+        >>> check_frame_bytes((44, 396, 3), "cell_pixels=4", "use fewer")
+        >>> check_frame_bytes((45276, 407484, 3), "cell_pixels=4116", "use fewer")
+        Traceback (most recent call last):
+        ...
+        ValueError: cell_pixels=4116 makes 52784 MiB frames, more than 64 MiB; use fewer
+    """
+    frame = math.prod(shape)
+    if frame > MAX_FRAME_BYTES:
+        raise ValueError(
+            f"{settings} makes {frame / 2**20:.0f} MiB frames, more than "
+            f"{MAX_FRAME_BYTES >> 20} MiB; {fix}"
+        )
+
 
 def _range_text(low: float | None, high: float | None) -> str:
     if low is not None and high is not None:

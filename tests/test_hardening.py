@@ -370,10 +370,13 @@ def test_explore_config_refuses_impossible_settings(field, value):
     "env_id, kwargs, match",
     [("ExoEnvs/DistractorArm-v0", {"image_size": 69613}, r"image_size must be in \[32, 1024\]"),
      ("ExoEnvs/HouseNav-v0", {"view_size": 10**6}, r"view_size must be in \[8, 1024\]"),
-     ("ExoEnvs/NineMaze-v0", {"tile_size": 1000, "num_exo": 1000}, "MiB frames")],
+     ("ExoEnvs/NineMaze-v0", {"tile_size": 1000, "num_exo": 1000}, "MiB frames"),
+     ("ExoEnvs/PeriodicCart-v0", {"cell_pixels": 4116}, "52784 MiB frames"),
+     ("ExoEnvs/PeriodicCart-v0", {"num_exo": 10**6}, r"num_exo must be in \[0, 1024\]")],
 )  # fmt: skip
 def test_image_sizes_are_bounded(env_id, kwargs, match):
-    """Found by benchmarks/fuzz_checkpoints.py: image_size=69613 hung for minutes."""
+    """Found by benchmarks/fuzz_checkpoints.py: image_size=69613 hung for minutes, and
+    the cart's cell_pixels=4116 asked for a 51.5 GiB frame (a worker killed for memory)."""
     start = time.perf_counter()
     with pytest.raises(ValueError, match=match):
         gym.make(env_id, **kwargs)

@@ -235,6 +235,13 @@ def test_stock_env_bad_inputs_name_the_fix():
         StockExoEnv("CartPole-v1")
     with pytest.raises(ValueError, match="size must be >= 1"):
         StockExoEnv("CliffWalking-v1", size=0)
+    with pytest.raises(ValueError, match=r"canonical must be one of \(True, False\), got None"):
+        StockExoEnv("Taxi-v4", canonical=None)  # found by benchmarks/fuzz_checkpoints.py
+    with pytest.raises(ValueError, match="pass cache_bytes=0"):
+        StockExoEnv("Taxi-v4", canonical=False)
+    assert StockExoEnv("Taxi-v4", canonical=False, cache_bytes=0).reset(seed=0)
+    with pytest.raises(ValueError, match="MiB frames"):  # not a 54 PiB allocation
+        StockExoEnv("FrozenLake-v1", size=142608121)
 
 
 def test_discover_runs_and_scores_on_a_suite_env(tmp_path):

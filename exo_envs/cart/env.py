@@ -25,7 +25,7 @@ from gymnasium import spaces
 
 from exo_envs.cart.ring import DEFAULT_JUMPS, Ring
 from exo_envs.core import ExoBMDPEnv
-from exo_envs.validation import check_choice, check_int
+from exo_envs.validation import MAX_NUM_EXO, check_choice, check_frame_bytes, check_int
 
 OBS_TYPES = ("pixels", "grid")
 RENDER_SCALE = 8
@@ -89,7 +89,7 @@ class PeriodicCartEnv(ExoBMDPEnv[np.ndarray]):
     ) -> None:
         super().__init__(render_mode)
         self.ring = Ring(half_period, jumps)
-        self.num_exo = check_int(num_exo, "num_exo", low=0)
+        self.num_exo = check_int(num_exo, "num_exo", 0, MAX_NUM_EXO)
         n = self.ring.num_positions
         self.start = None if start is None else check_int(start, "start", 0, n - 1)
         self.obs_type = check_choice(obs_type, "obs_type", OBS_TYPES)
@@ -98,6 +98,11 @@ class PeriodicCartEnv(ExoBMDPEnv[np.ndarray]):
         shape = (self.ring.side + 1, (self.ring.side + 1) * (1 + self.num_exo))
         if self.obs_type == "pixels":
             shape = (shape[0] * self.cell_pixels, shape[1] * self.cell_pixels, 3)
+            check_frame_bytes(
+                shape,
+                f"cell_pixels={self.cell_pixels} with num_exo={self.num_exo}",
+                "use a smaller cell_pixels, fewer exogenous carts, or obs_type='grid'",
+            )
         self.observation_space = spaces.Box(0, 255, shape, np.uint8)
         self._positions = np.zeros(1 + self.num_exo, dtype=np.int64)
 

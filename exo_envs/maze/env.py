@@ -20,15 +20,11 @@ from exo_envs.core import ExoBMDPEnv
 from exo_envs.grid import MOVE_NAMES, NUM_MOVES
 from exo_envs.maze.layout import LAYOUTS, MazeLayout
 from exo_envs.maze.render import MazeRenderer
-from exo_envs.validation import check_int
+from exo_envs.validation import MAX_NUM_EXO, check_frame_bytes, check_int
 from exo_envs.viewer import GRID_MOVE_KEYS, key_bindings
 
 OBS_TYPES = ("pixels", "grid")
 EXO_BLOCK = 1024
-MAX_NUM_EXO = 1024
-"""The most exogenous mazes (and reset actions) an env accepts."""
-MAX_FRAME_BYTES = 64 << 20
-"""The largest pixel observation (64 MiB: 1,024 mazes of 80-pixel tiles take 19 MiB)."""
 
 LayoutSpec = str | Sequence[str] | MazeLayout
 
@@ -179,12 +175,11 @@ class MultiMazeEnv(ExoBMDPEnv[np.ndarray]):
         check_int(config.num_exo, "num_exo", 0, MAX_NUM_EXO)
         check_int(config.num_reset_actions, "num_reset_actions", 0, MAX_NUM_EXO)
         check_int(config.tile_size, "tile_size", 1, 1024)
-        frame = 3 * config.tile_size**2 * (1 + config.num_exo)
-        if config.obs_type == "pixels" and frame > MAX_FRAME_BYTES:
-            raise ValueError(
-                f"tile_size={config.tile_size} with num_exo={config.num_exo} makes "
-                f"{frame / 2**20:.0f} MiB frames, more than {MAX_FRAME_BYTES >> 20} MiB; use a "
-                "smaller tile_size, fewer mazes, or obs_type='grid'"
+        if config.obs_type == "pixels":
+            check_frame_bytes(
+                (config.tile_size, config.tile_size * (1 + config.num_exo), 3),
+                f"tile_size={config.tile_size} with num_exo={config.num_exo}",
+                "use a smaller tile_size, fewer mazes, or obs_type='grid'",
             )
 
     def _cell_state(self, cell: tuple[int, int] | None, name: str) -> int:

@@ -30,14 +30,15 @@ import cv2
 import gymnasium as gym
 import numpy as np
 
-from exo_envs.validation import check_choice, check_int
+from exo_envs.validation import check_choice, check_frame_bytes, check_int
 
 SOURCES = ("auto", "observation", "dict", "render")
 """Where the frame comes from; ``auto`` picks the first that the env has."""
 
 
 def frame_size(size: int | tuple[int, int] | list[int], name: str = "size") -> tuple[int, int]:
-    """``(height, width)`` from an int (square) or a pair, each >= 1.
+    """``(height, width)`` from an int (square) or a pair, each >= 1, of RGB frames within
+    :data:`~exo_envs.validation.MAX_FRAME_BYTES`.
 
     Example:
         >>> frame_size(48), frame_size([32, 64])
@@ -46,9 +47,11 @@ def frame_size(size: int | tuple[int, int] | list[int], name: str = "size") -> t
     if isinstance(size, (tuple, list)):
         if len(size) != 2:
             raise ValueError(f"{name} must be an int or a (height, width) pair, got {size!r}")
-        return check_int(size[0], f"{name}[0]", low=1), check_int(size[1], f"{name}[1]", low=1)
-    side = check_int(size, name, low=1)
-    return side, side
+        shape = check_int(size[0], f"{name}[0]", low=1), check_int(size[1], f"{name}[1]", low=1)
+    else:
+        shape = (check_int(size, name, low=1),) * 2
+    check_frame_bytes((*shape, 3), f"{name}={size!r}", f"use a smaller {name}")
+    return shape
 
 
 def to_rgb(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:

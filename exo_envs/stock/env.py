@@ -30,7 +30,7 @@ from exo_envs.noise.pixels import Pixels
 from exo_envs.noise.shift import noise_layers
 from exo_envs.noise.stack import add_noise
 from exo_envs.stock.ground_truth import GroundTruth
-from exo_envs.validation import check_int
+from exo_envs.validation import check_choice, check_int
 from exo_envs.viewer import key_bindings
 
 DEFAULT_CACHE_BYTES = 32 * 2**20
@@ -191,12 +191,19 @@ class StockExoEnv(ExoBMDPEnv[np.ndarray]):
     ) -> None:
         super().__init__(render_mode)
         self.stock_id = stock
+        cache_bytes = check_int(cache_bytes, "cache_bytes", low=0)
+        canonical = check_choice(canonical, "canonical", (True, False))
+        if not canonical and cache_bytes and str(stock).startswith("Taxi"):
+            raise ValueError(
+                "canonical=False draws Taxi's stock frames, whose cab faces its last move, "
+                "so the frame cache cannot key them by state: pass cache_bytes=0 with it"
+            )
         make = functools.partial(
             make_base,
             stock,
             stock_kwargs,
             size,
-            check_int(cache_bytes, "cache_bytes", low=0),
+            cache_bytes,
             check_int(layout_seed, "layout_seed", low=0),
             bool(canonical),
         )
