@@ -88,8 +88,8 @@ def make_stock(stock: str, stock_kwargs: Mapping[str, Any] | None = None) -> gym
     for family, deterministic in DETERMINISTIC_TOY_TEXT.items():
         if stock.startswith(family):
             kwargs = {**deterministic, **kwargs}
-    # Gymnasium's toy-text renderers start SDL, whose signal handlers would turn
-    # Ctrl-C and SIGTERM into window events nobody reads: a run could not be stopped
+    # Gymnasium's toy-text renderers start SDL, whose signal handler would turn SIGTERM
+    # into a window event nobody reads: `kill` or a time limit could not stop a run
     os.environ.setdefault(NO_SDL_SIGNAL_HANDLERS, "1")
     return gym.make(stock, disable_env_checker=True, **kwargs)
 
@@ -192,12 +192,6 @@ class StockExoEnv(ExoBMDPEnv[np.ndarray]):
         super().__init__(render_mode)
         self.stock_id = stock
         cache_bytes = check_int(cache_bytes, "cache_bytes", low=0)
-        canonical = check_choice(canonical, "canonical", (True, False))
-        if not canonical and cache_bytes and str(stock).startswith("Taxi"):
-            raise ValueError(
-                "canonical=False draws Taxi's stock frames, whose cab faces its last move, "
-                "so the frame cache cannot key them by state: pass cache_bytes=0 with it"
-            )
         make = functools.partial(
             make_base,
             stock,
@@ -205,10 +199,15 @@ class StockExoEnv(ExoBMDPEnv[np.ndarray]):
             size,
             cache_bytes,
             check_int(layout_seed, "layout_seed", low=0),
-            bool(canonical),
+            check_choice(canonical, "canonical", (True, False)),
         )
         self.base = make()
         self.adapter: GroundTruth = self.base.env
+        if cache_bytes and not self.adapter.frames_follow_state:
+            raise ValueError(
+                "canonical=False draws Taxi's stock frames, whose cab faces its last move, "
+                "so the frame cache cannot key them by state: pass cache_bytes=0 with it"
+            )
         self.stack = add_noise(self.base, list(noise or []), make_copy=make)
         for layer in noise_layers(self.stack):  # a panel's copies draw the same frames
             for clone in getattr(layer, "copies", []):

@@ -153,6 +153,12 @@ class GroundTruth(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorAr
         which the :class:`~exo_envs.noise.pixels.Pixels` frame cache keys by."""
         return None
 
+    @property
+    def frames_follow_state(self) -> bool:
+        """Whether every frame is drawn from the state alone (:meth:`frame_state`, else
+        the endogenous state), so that the frame cache may key frames by it."""
+        return True
+
     def ground_truth_info(self, info: dict[str, Any]) -> dict[str, Any]:
         """``info`` with ``endo_state`` (and ``frame_state``, where there is one)."""
         frame = self.frame_state()

@@ -114,6 +114,11 @@ class ToyTextGroundTruth(GroundTruth):
     def read_state(self) -> Any:
         return int(self.env.unwrapped.s) // self._exo_values
 
+    @property
+    def frames_follow_state(self) -> bool:
+        """False only for Taxi's stock frames: its cab faces its last move."""
+        return self.canonical or not hasattr(self.env.unwrapped, "taxi_orientation")
+
     def endo_transition(self, state: int, action: int) -> int:
         return int(self._table[state, action])
 
