@@ -61,6 +61,20 @@ def test_refine_blocks_needs_evidence_and_a_significant_difference():
         refine_blocks(blocks, now, later, np.ones(23, np.int64), 1)
 
 
+def test_refine_blocks_pools_the_actions_of_a_rarely_seen_code():
+    # code 0: 20 transitions under each of 4 actions, to blocks 2-5; code 1: 3 under each
+    # (under MIN_COUNT for every action alone), a neighbouring cell's code that leads
+    # elsewhere under three of them: only the actions pooled tell the two apart
+    blocks = np.array([0, 0, 2, 3, 4, 5, 6])
+    actions = np.concatenate([np.repeat(np.arange(4), 20), np.repeat(np.arange(4), 3)])
+    now = np.repeat([0, 1], [80, 12])
+    later = np.concatenate([np.repeat([2, 3, 4, 5], 20), np.repeat([6, 6, 6, 5], 3)])
+    assert refine_blocks(blocks, now, later, actions, 4).tolist() == [0, 1, 2, 3, 4, 5, 6]
+    # the same few transitions leading where code 0's do: one state's codes, kept
+    alike = np.concatenate([np.repeat([2, 3, 4, 5], 20), np.repeat([2, 3, 4, 5], 3)])
+    assert refine_blocks(blocks, now, alike, actions, 4).tolist() == blocks.tolist()
+
+
 def test_split_unlumpable_undoes_a_wrong_merge_of_a_model():
     env = gym.make("ExoEnvs/PeriodicCycles-v0")
     traj = collect_random(env, 2000, seed=0, progress=False)

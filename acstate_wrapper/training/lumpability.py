@@ -14,6 +14,9 @@ apart by little. CliffWalkingPanel, seed 0, 20,000 samples: the merge test took 
 cells of the grid (40-55 training steps each) into their neighbours, 30 codes for 36
 states, 99.20% held out and 17.0% DDE; undoing what their successors contradict gave 34
 codes, 99.77% and 7.3%, as good as no merge test at all (118 codes, 99.87%, 7.4%).
+A code seen too rarely to compare under any one action is compared over its actions
+pooled (:data:`POOLED_MIN_COUNT`): the far cells of a random walk have 2-3 transitions
+per action, and a neighbour's code leads elsewhere under most of them.
 
 The refinement works on the quantizer's merges: each observation's nearest code vector
 (its *raw* code) keeps its vector when merged (``alias``), so a split gives the raw codes
@@ -44,7 +47,8 @@ from acstate_wrapper.nn.model import ACStateModel
 
 MIN_COUNT = 5
 """Transitions a raw code needs under an action before its next-block distribution under
-that action is compared. Small, because a random policy visits some states rarely (on
+that action is compared (or over the actions of the pooled test, see
+:data:`POOLED_MIN_COUNT`). Small, because a random policy visits some states rarely (on
 the periodic cart two positions see 12 to 16 transitions per action in 4,000 steps) and
 the significance test below guards against sampling noise."""
 MAX_DISTANCE = 0.5
@@ -55,6 +59,14 @@ deterministic states that lead to different blocks differ by about 1."""
 SIGNIFICANCE = 1e-3
 """A split also needs the G-test of the two count vectors to reject equal distributions
 at this level (13 against 114 transitions to different blocks: p below 1e-30)."""
+POOLED_MIN_COUNT = 2
+"""Transitions each of two codes needs under an action for that action to join the pooled
+test, which sums the G statistics of every such action: a code seen 10 times, 2 or 3
+times under each action, has under :data:`MIN_COUNT` everywhere, yet the code of a
+neighbouring cell leads elsewhere under three of four actions, which the pooled test
+rejects (p near 1e-4). Measured on saved models (merge test and this step replayed,
+``benchmarks/results/NOTES.md``, session 22): FrozenLakeOverlay seed 0, a code of 13
+training frames left in the wrong cell's block, held-out DDE 1.62% to 0.06%."""
 
 
 @dataclass(frozen=True)
@@ -80,7 +92,11 @@ def refine_blocks(
     action to the same blocks, given counted transitions ``raw_now -> raw_next``: two
     codes differ under an action when both have ``min_count`` transitions under it, their
     next-block distributions are more than ``max_distance`` apart (total variation) and
-    a G-test rejects equal distributions at level ``significance``.
+    a G-test rejects equal distributions at level ``significance``; or, pooled over the
+    actions both have seen :data:`POOLED_MIN_COUNT` times (``min_count`` transitions
+    each over those), when the mean distance
+    (weighted by the smaller count) is above ``max_distance`` and the summed G statistics
+    reject at ``significance`` (rarely seen codes, too few under any one action).
 
     Within a block, raw codes are grouped greedily, most transitions first: a code joins
     the first group whose founding code it does not differ from under any action (codes
@@ -146,22 +162,45 @@ def _differ(
     significance: float,
 ) -> bool:
     """Whether codes ``a`` and ``b`` (rows of ``counts[code, action, next block]``) lead
-    to different blocks under some action (see :func:`refine_blocks`)."""
+    to different blocks: under one action with ``min_count`` transitions each, or pooled
+    over the actions each has seen :data:`POOLED_MIN_COUNT` times, with ``min_count``
+    transitions each over those (see :func:`refine_blocks`)."""
+    pooled_g, pooled_df, distance, weight = 0.0, 0, 0.0, 0.0
+    pooled_totals = np.zeros(2)
     for action in range(counts.shape[1]):
         pair = counts[[a, b], action]
         totals = pair.sum(axis=1)
-        if totals.min() < min_count:
+        if totals.min() < POOLED_MIN_COUNT:
             continue
         p = pair / totals[:, None]
-        if 0.5 * np.abs(p[0] - p[1]).sum() <= max_distance:
-            continue
-        pair = pair[:, pair.sum(axis=0) > 0]
-        expected = np.outer(totals, pair.sum(axis=0)) / totals.sum()
-        observed = pair > 0
-        g = 2.0 * (pair[observed] * np.log(pair[observed] / expected[observed])).sum()
-        if chi2.sf(g, pair.shape[1] - 1) < significance:
+        action_distance = 0.5 * np.abs(p[0] - p[1]).sum()
+        g, df = _g_statistic(pair)
+        if (
+            totals.min() >= min_count
+            and action_distance > max_distance
+            and chi2.sf(g, df) < significance
+        ):
             return True
-    return False
+        pooled_g, pooled_df, pooled_totals = pooled_g + g, pooled_df + df, pooled_totals + totals
+        distance += totals.min() * action_distance
+        weight += totals.min()
+    return (
+        pooled_df > 0
+        and pooled_totals.min() >= min_count
+        and distance / weight > max_distance
+        and chi2.sf(pooled_g, pooled_df) < significance
+    )
+
+
+def _g_statistic(pair: np.ndarray) -> tuple[float, int]:
+    """The G statistic of two count vectors against one shared distribution, and its
+    degrees of freedom (0 when they fall in one column)."""
+    pair = pair[:, pair.sum(axis=0) > 0]
+    totals = pair.sum(axis=1)
+    expected = np.outer(totals, pair.sum(axis=0)) / totals.sum()
+    observed = pair > 0
+    g = 2.0 * (pair[observed] * np.log(pair[observed] / expected[observed])).sum()
+    return float(g), pair.shape[1] - 1
 
 
 @torch.no_grad()
