@@ -64,7 +64,8 @@ POOLED_MIN_COUNT = 2
 test, which sums the G statistics of every such action: a code seen 10 times, 2 or 3
 times under each action, has under :data:`MIN_COUNT` everywhere, yet the code of a
 neighbouring cell leads elsewhere under three of four actions, which the pooled test
-rejects (p near 1e-4). Measured on saved models (merge test and this step replayed,
+rejects (p 1.6e-4 when the other code is as rare, 1.5e-11 when it has 20 transitions per
+action). Measured on saved models (merge test and this step replayed,
 ``benchmarks/results/NOTES.md``, session 22): FrozenLakeOverlay seed 0, a code of 13
 training frames left in the wrong cell's block, held-out DDE 1.62% to 0.06%."""
 
@@ -94,9 +95,9 @@ def refine_blocks(
     next-block distributions are more than ``max_distance`` apart (total variation) and
     a G-test rejects equal distributions at level ``significance``; or, pooled over the
     actions both have seen :data:`POOLED_MIN_COUNT` times (``min_count`` transitions
-    each over those), when the mean distance
-    (weighted by the smaller count) is above ``max_distance`` and the summed G statistics
-    reject at ``significance`` (rarely seen codes, too few under any one action).
+    each over those), when the mean distance (weighted by the smaller count) is above
+    ``max_distance`` and the summed G statistics reject at ``significance`` (rarely seen
+    codes, too few under any one action).
 
     Within a block, raw codes are grouped greedily, most transitions first: a code joins
     the first group whose founding code it does not differ from under any action (codes
