@@ -165,9 +165,10 @@ def _differ(
     """Whether codes ``a`` and ``b`` (rows of ``counts[code, action, next block]``) lead
     to different blocks: under one action with ``min_count`` transitions each, or pooled
     over the actions each has seen :data:`POOLED_MIN_COUNT` times, with ``min_count``
-    transitions each over those (see :func:`refine_blocks`)."""
-    pooled_g, pooled_df, distance, weight = 0.0, 0, 0.0, 0.0
-    pooled_totals = np.zeros(2)
+    transitions each over those (see :func:`refine_blocks`). The G-tests run only where
+    the distance is large enough."""
+    pooled: list[np.ndarray] = []
+    distance, weight, pooled_totals = 0.0, 0.0, np.zeros(2)
     for action in range(counts.shape[1]):
         pair = counts[[a, b], action]
         totals = pair.sum(axis=1)
@@ -175,33 +176,37 @@ def _differ(
             continue
         p = pair / totals[:, None]
         action_distance = 0.5 * np.abs(p[0] - p[1]).sum()
-        g, df = _g_statistic(pair)
         if (
             totals.min() >= min_count
             and action_distance > max_distance
-            and chi2.sf(g, df) < significance
+            and _rejected([pair], significance)
         ):
             return True
-        pooled_g, pooled_df, pooled_totals = pooled_g + g, pooled_df + df, pooled_totals + totals
+        pooled.append(pair)
+        pooled_totals = pooled_totals + totals
         distance += totals.min() * action_distance
         weight += totals.min()
     return (
-        pooled_df > 0
+        bool(pooled)
         and pooled_totals.min() >= min_count
         and distance / weight > max_distance
-        and chi2.sf(pooled_g, pooled_df) < significance
+        and _rejected(pooled, significance)
     )
 
 
-def _g_statistic(pair: np.ndarray) -> tuple[float, int]:
-    """The G statistic of two count vectors against one shared distribution, and its
-    degrees of freedom (0 when they fall in one column)."""
-    pair = pair[:, pair.sum(axis=0) > 0]
-    totals = pair.sum(axis=1)
-    expected = np.outer(totals, pair.sum(axis=0)) / totals.sum()
-    observed = pair > 0
-    g = 2.0 * (pair[observed] * np.log(pair[observed] / expected[observed])).sum()
-    return float(g), pair.shape[1] - 1
+def _rejected(pairs: list[np.ndarray], significance: float) -> bool:
+    """Whether the G-test, its statistics and degrees of freedom summed over ``pairs``
+    (each two count vectors, one row per code), rejects that each pair's two rows share
+    one distribution at level ``significance``."""
+    g, df = 0.0, 0
+    for pair in pairs:
+        pair = pair[:, pair.sum(axis=0) > 0]
+        totals = pair.sum(axis=1)
+        expected = np.outer(totals, pair.sum(axis=0)) / totals.sum()
+        observed = pair > 0
+        g += 2.0 * (pair[observed] * np.log(pair[observed] / expected[observed])).sum()
+        df += pair.shape[1] - 1
+    return df > 0 and chi2.sf(g, df) < significance
 
 
 @torch.no_grad()
