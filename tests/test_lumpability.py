@@ -11,7 +11,14 @@ import exo_envs  # noqa: F401  (registers the ids)
 from acstate_wrapper.data import collect_random
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.nn.model import ACStateModel
-from acstate_wrapper.training.lumpability import refine_blocks, split_unlumpable
+from acstate_wrapper.training.lumpability import (
+    FRINGE_SHARE,
+    SIGNIFICANCE,
+    _join_fringe_round,
+    join_fringe_blocks,
+    refine_blocks,
+    split_unlumpable,
+)
 from acstate_wrapper.training.trainer import TrainConfig, model_config_for
 
 RING = 6
@@ -73,6 +80,66 @@ def test_refine_blocks_pools_the_actions_of_a_rarely_seen_code():
     # the same few transitions leading where code 0's do: one state's codes, kept
     alike = np.concatenate([np.repeat([2, 3, 4, 5], 20), np.repeat([2, 3, 4, 5], 3)])
     assert refine_blocks(blocks, now, alike, actions, 4).tolist() == blocks.tolist()
+
+
+def _ring_with_fringe(
+    steps: int, fringe_states: tuple[int, ...] = (0,)
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Raw codes ``2 s`` of the 6-ring walk, but ``2 s + 1`` for a noise value seen on 1%
+    of the steps in each of ``fringe_states`` (a fringe of code ``2 s``): now, next,
+    actions."""
+    rng = np.random.default_rng(0)
+    states, actions = [0], rng.integers(2, size=steps)
+    for action in actions:
+        states.append((states[-1] + 1 - int(action)) % RING)
+    states = np.array(states)
+    raw = 2 * states + (np.isin(states, fringe_states) & (rng.random(steps + 1) < 0.01))
+    return raw[:-1], raw[1:], actions
+
+
+def test_join_fringe_blocks_joins_a_noise_split_of_a_state():
+    now, later, actions = _ring_with_fringe(20_000)
+    assert 20 < (now == 1).sum() < 60  # too rarely seen for the merge test's evidence
+    blocks = np.arange(2 * RING)
+    expected = blocks.copy()
+    expected[1] = 0
+    assert join_fringe_blocks(blocks, now, later, actions, 2).tolist() == expected.tolist()
+    # the same fringe, but its moves under action 0 go where code 0's never do: kept
+    contradicting = later.copy()
+    contradicting[(now == 1) & (actions == 0)] = 4
+    kept = join_fringe_blocks(blocks, now, contradicting, actions, 2)
+    assert kept.tolist() == blocks.tolist()
+    with pytest.raises(ValueError, match="one entry per transition"):
+        join_fringe_blocks(blocks, now, later[:5], actions, 2)
+
+
+def test_join_fringe_blocks_joins_in_rounds():
+    # fringes of states 0 and 1, and one move from code 1 to code 3: a share of code 1's
+    # few moves too large to bound below 0.1 until code 1 has joined code 0
+    now, later, actions = _ring_with_fringe(20_000, fringe_states=(0, 1))
+    step = int(np.flatnonzero((now == 1) & (actions == 0) & (later == 2))[0])
+    later[step], now[step + 1] = 3, 3
+    expected = np.arange(2 * RING)
+    expected[[1, 3]] = [0, 2]
+    joined = join_fringe_blocks(np.arange(2 * RING), now, later, actions, 2)
+    assert joined.tolist() == expected.tolist()
+    one_round = _join_fringe_round(
+        np.arange(2 * RING), now, later, actions, 2, FRINGE_SHARE, SIGNIFICANCE
+    )
+    assert one_round[3] == 3 and one_round[1] == 0
+
+
+def test_join_fringe_blocks_keeps_a_rarely_seen_state_and_halves_of_a_state():
+    # block 3 is seen 6 times, but takes every transition of block 2 under action 1
+    now = np.repeat([2, 2, 3], [200, 6, 6])
+    later = np.repeat([0, 3, 0], [200, 6, 6])
+    actions = np.repeat([0, 1, 0], [200, 6, 6])
+    blocks = np.arange(4)
+    assert join_fringe_blocks(blocks, now, later, actions, 2).tolist() == blocks.tolist()
+    # a noise bit on half the steps: each state's two codes take half of every move
+    now, later, actions = _ring_walk(20_000)
+    blocks = np.arange(2 * RING)
+    assert join_fringe_blocks(blocks, now, later, actions, 2).tolist() == blocks.tolist()
 
 
 def test_split_unlumpable_undoes_a_wrong_merge_of_a_model():

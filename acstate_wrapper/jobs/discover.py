@@ -172,6 +172,7 @@ def codebook_record(result: TrainResult) -> dict[str, Any]:
         "codes_after_merge": None if merge is None else merge.codes_after,
         "merge_bound_reached": None if merge is None else merge.bound_reached,
         "codes_after_lumpability": None if lumpability is None else lumpability.codes_after,
+        "fringe_codes_joined": None if lumpability is None else lumpability.fringe_joined,
     }
 
 

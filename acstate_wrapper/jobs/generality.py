@@ -267,6 +267,7 @@ def run_seed(
         "train_minutes": report.timings["train"] / 60,
         "minutes": sum(report.timings.values()) / 60,
         "merge_bound_reached": report.codebook.get("merge_bound_reached"),
+        "fringe_joined": report.codebook.get("fringe_codes_joined"),
         "restarted_at": report.warm_up_restarted_at,
         "threads": threads,
         "reference_ms": reference_ms,

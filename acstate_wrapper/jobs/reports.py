@@ -84,7 +84,8 @@ class DiscoveryReport:
     """The capacity chosen from the data: ``size`` (codes the codebook grew to) and
     ``codes_before_merge`` / ``codes_after_merge`` (the final merge test's; with
     ``merge_bound_reached``, whether its bound on the merges' total loss stopped it) and
-    ``codes_after_lumpability`` (after undoing the merges counted transitions contradict)."""
+    ``codes_after_lumpability`` (after undoing the merges counted transitions contradict
+    and joining fringe codes, ``fringe_codes_joined`` of them)."""
     reseed: bool = True
     """Whether parts of each collected run started from seeds of their own
     (:func:`~acstate_wrapper.data.collect_random`); False for a dataset."""
@@ -163,6 +164,11 @@ def discovery_markdown(
                 ", and undoing the merges their counted transitions contradict left "
                 f"{book['codes_after_lumpability']}"
             )
+            if book.get("fringe_codes_joined"):
+                merged += (
+                    f" (after joining {book['fringe_codes_joined']} fringe codes: codes that "
+                    "took a negligible share of every transition into the state they joined)"
+                )
         if book.get("merge_bound_reached"):
             merged += (
                 "; the merging stopped at its bound on what all merges together may raise "

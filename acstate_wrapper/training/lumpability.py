@@ -18,6 +18,11 @@ A code seen too rarely to compare under any one action is compared over its acti
 pooled (:data:`POOLED_MIN_COUNT`): the far cells of a random walk have 2-3 transitions
 per action, and a neighbour's code leads elsewhere under most of them.
 
+The same counts then join *fringe* codes (:func:`join_fringe_blocks`): a code that holds
+a few noise values of a common state, too rarely seen for the merge test to test, takes a
+negligible share of every transition into that state, where a state's own code takes
+all of some predecessor's transitions under some action however rarely it is seen.
+
 The refinement works on the quantizer's merges: each observation's nearest code vector
 (its *raw* code) keeps its vector when merged (``alias``), so a split gives the raw codes
 of a sub-block their own id again. It cannot split a raw code (one vector for two
@@ -40,7 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from scipy.stats import chi2
+from scipy.stats import beta, chi2
 
 from acstate_wrapper.data import Trajectory
 from acstate_wrapper.nn.model import ACStateModel
@@ -70,12 +75,32 @@ action). Measured on saved models (merge test and this step replayed,
 training frames left in the wrong cell's block, held-out DDE 1.62% to 0.06%."""
 
 
+FRINGE_SHARE = 0.1
+"""A block is a fringe (see :func:`join_fringe_blocks`) when, under every (other block,
+action) that leads to it, the upper confidence bound on its share of that pair's
+transitions is below this. In an Ex-BMDP the exogenous noise moves independently of the
+agent, so a code holding a fraction ``q`` of a state's frames takes about ``q`` of every
+transition into the state; a state's own code takes all of a predecessor's transitions
+under the action that leads there (deterministic dynamics), or that action's probability
+of leading there. So a state reached from every predecessor with probability under this
+would be taken for a fringe. Measured on saved models (``benchmarks/results/NOTES.md``,
+session 24): FrozenLakeOverlay seed 0's fringe codes, of 1 and 4 frames of two states,
+took at most 0.1% and 0.5% of a predecessor's moves and joined, then a third, of 6
+frames, whose one move in had come from one of them; CliffWalkingPanel seed 2's rarest
+codes (7-16 frames, the far cells) take 14-100% of some neighbour's moves and stay."""
+LEAD_SHARE = 0.5
+"""A (block, action)'s most common next block counts as where it leads when it takes at
+least this share of its transitions: a fringe joins the block its predecessors lead to."""
+
+
 @dataclass(frozen=True)
 class LumpabilityReport:
-    """What :func:`split_unlumpable` did: codes used before and after."""
+    """What :func:`split_unlumpable` did: codes used before and after, and how many
+    fringe blocks it joined (:func:`join_fringe_blocks`)."""
 
     codes_before: int
     codes_after: int
+    fringe_joined: int = 0
 
 
 def refine_blocks(
@@ -106,18 +131,9 @@ def refine_blocks(
     founding code's. Rounds repeat until no block splits (a split can make another
     block's members disagree).
     """
-    blocks = np.asarray(blocks, dtype=np.int64).copy()
-    raw_now, raw_next = np.asarray(raw_now, np.int64), np.asarray(raw_next, np.int64)
-    actions = np.asarray(actions, np.int64)
-    if not len(raw_now) == len(raw_next) == len(actions):
-        raise ValueError(
-            f"raw_now, raw_next and actions must have one entry per transition, got "
-            f"{len(raw_now)}, {len(raw_next)} and {len(actions)}"
-        )
+    blocks, raw_now, raw_next, actions = _checked(blocks, raw_now, raw_next, actions, n_actions)
     if not len(raw_now):
         return blocks
-    if max(raw_now.max(), raw_next.max()) >= len(blocks) or actions.max() >= n_actions:
-        raise ValueError("a transition names a raw code or action beyond blocks or n_actions")
     seen, now = np.unique(raw_now, return_inverse=True)  # only codes with transitions
     while True:
         next_blocks, later = np.unique(blocks[raw_next], return_inverse=True)
@@ -152,6 +168,30 @@ def refine_blocks(
         if np.array_equal(refined, blocks):
             return blocks
         blocks = refined
+
+
+def _checked(
+    blocks: np.ndarray,
+    raw_now: np.ndarray,
+    raw_next: np.ndarray,
+    actions: np.ndarray,
+    n_actions: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``blocks`` (a copy) and the transitions as int64 arrays, or a ValueError naming
+    what does not fit: lengths that differ, or a raw code or action out of range."""
+    blocks = np.asarray(blocks, dtype=np.int64).copy()
+    raw_now, raw_next = np.asarray(raw_now, np.int64), np.asarray(raw_next, np.int64)
+    actions = np.asarray(actions, np.int64)
+    if not len(raw_now) == len(raw_next) == len(actions):
+        raise ValueError(
+            f"raw_now, raw_next and actions must have one entry per transition, got "
+            f"{len(raw_now)}, {len(raw_next)} and {len(actions)}"
+        )
+    if len(raw_now) and (
+        max(raw_now.max(), raw_next.max()) >= len(blocks) or actions.max() >= n_actions
+    ):
+        raise ValueError("a transition names a raw code or action beyond blocks or n_actions")
+    return blocks, raw_now, raw_next, actions
 
 
 def _differ(
@@ -209,6 +249,103 @@ def _rejected(pairs: list[np.ndarray], significance: float) -> bool:
     return df > 0 and chi2.sf(g, df) < significance
 
 
+def join_fringe_blocks(
+    blocks: np.ndarray,
+    raw_now: np.ndarray,
+    raw_next: np.ndarray,
+    actions: np.ndarray,
+    n_actions: int,
+    share: float = FRINGE_SHARE,
+    significance: float = SIGNIFICANCE,
+) -> np.ndarray:
+    """Join each fringe block of ``blocks`` (the block id of each raw code) into the
+    block it splits off from, given counted transitions ``raw_now -> raw_next``.
+
+    A block is a fringe when every (other block, action) with a transition into it sends
+    it so small a share of its transitions that the Clopper-Pearson upper bound at
+    ``significance`` stays below ``share`` (see :data:`FRINGE_SHARE`). It joins block
+    ``S`` when, for at least half of its incoming transitions, their (block, action)
+    leads to ``S`` (:data:`LEAD_SHARE`), and none of its own moves under an action goes
+    where ``S``'s moves under it never do. A block seen too rarely for the bound to be
+    small (a far cell of a random walk) is never a fringe. Rounds repeat until none
+    joins (a fringe's moves into another fringe keep that one's share large until it
+    joins).
+
+    Example:
+        >>> now = np.repeat([2, 3], 200)  # blocks 2 and 3 both lead to block 0 ...
+        >>> later = np.where(np.arange(400) % 100 == 0, 1, 0)  # ... or, 1% of the time, to 1
+        >>> join_fringe_blocks(np.arange(4), now, later, np.zeros(400, np.int64), 1).tolist()
+        [0, 0, 2, 3]
+    """
+    blocks, raw_now, raw_next, actions = _checked(blocks, raw_now, raw_next, actions, n_actions)
+    while len(raw_now):
+        joined = _join_fringe_round(
+            blocks, raw_now, raw_next, actions, n_actions, share, significance
+        )
+        if np.array_equal(joined, blocks):
+            break
+        blocks = joined
+    return blocks
+
+
+def _join_fringe_round(
+    blocks: np.ndarray,
+    raw_now: np.ndarray,
+    raw_next: np.ndarray,
+    actions: np.ndarray,
+    n_actions: int,
+    share: float,
+    significance: float,
+) -> np.ndarray:
+    """One round of :func:`join_fringe_blocks`: every fringe of ``blocks`` now joins."""
+    blocks = blocks.copy()
+    b_now, b_next = blocks[raw_now], blocks[raw_next]
+    ids, index = np.unique(np.concatenate([b_now, b_next]), return_inverse=True)
+    m = len(ids)
+    source = index[: len(b_now)] * n_actions + actions  # (block, action) of each transition
+    keys, counts = np.unique(source * m + index[len(b_now) :], return_counts=True)
+    pair, to = keys // m, keys % m
+    pairs, pair_of = np.unique(pair, return_inverse=True)
+    totals = np.bincount(pair_of, weights=counts)[pair_of]
+    leads = _leads(pair_of, to, counts, totals)
+    own = pair // n_actions == to
+    upper = np.ones(len(keys))
+    below = counts < totals
+    upper[below] = beta.ppf(1.0 - significance, counts[below] + 1, totals[below] - counts[below])
+    incoming = np.bincount(to[~own], minlength=m) > 0
+    fringe = incoming & (np.bincount(to[~own & (upper >= share)], minlength=m) == 0)
+    pair_ids, key_ids = set(pairs.tolist()), set(keys.tolist())
+    for block in np.flatnonzero(fringe).tolist():
+        into = ~own & (to == block) & (leads >= 0)
+        votes = np.bincount(leads[into], weights=counts[into], minlength=m)
+        target = int(votes.argmax())
+        if votes[target] < 0.5 * counts[~own & (to == block)].sum():
+            continue
+        moves = pair // n_actions == block  # its own moves, read as the target's
+        taken = [
+            (target * n_actions + action, target if later == block else later)
+            for action, later in zip(
+                (pair[moves] % n_actions).tolist(), to[moves].tolist(), strict=True
+            )
+        ]
+        if all(p not in pair_ids or p * m + later in key_ids for p, later in taken):
+            blocks[blocks == ids[block]] = ids[target]
+    return blocks
+
+
+def _leads(
+    pair_of: np.ndarray, to: np.ndarray, counts: np.ndarray, totals: np.ndarray
+) -> np.ndarray:
+    """For each counted (pair, next block), where its pair leads: the pair's most common
+    next block where that takes :data:`LEAD_SHARE` of its transitions, else -1."""
+    order = np.lexsort((-counts, pair_of))
+    first = order[np.r_[True, pair_of[order][1:] != pair_of[order][:-1]]]
+    lead = np.full(pair_of.max() + 1, -1)
+    leading = counts[first] >= LEAD_SHARE * totals[first]
+    lead[pair_of[first][leading]] = to[first][leading]
+    return lead[pair_of]
+
+
 @torch.no_grad()
 def raw_codes(model: ACStateModel, observations: np.ndarray) -> np.ndarray:
     """Each observation's nearest code vector, before merges (``alias``)."""
@@ -229,8 +366,9 @@ def split_unlumpable(
     significance: float = SIGNIFICANCE,
 ) -> LumpabilityReport:
     """Undo the merges of ``model``'s codebook whose members lead elsewhere under some
-    action on the transitions of ``parts`` (see :func:`refine_blocks`); return the
-    codes used on ``parts`` before and after. A codebook without merges (finite scalar
+    action on the transitions of ``parts`` (see :func:`refine_blocks`), then join its
+    fringe blocks (:func:`join_fringe_blocks`); return the codes used on ``parts``
+    before and after. A codebook without merges (finite scalar
     quantization, or one not started) is left as it is."""
     quantizer = model.quantizer
     if not hasattr(quantizer, "alias") or not bool(quantizer.initialised):
@@ -246,16 +384,11 @@ def split_unlumpable(
         now.append(part_raw[steps])
         later.append(part_raw[steps + 1])
         actions.append(part.actions[steps])
-    refined = refine_blocks(
-        alias,
-        np.concatenate(now),
-        np.concatenate(later),
-        np.concatenate(actions),
-        model.config.n_actions,
-        min_count,
-        max_distance,
-        significance,
-    )
-    quantizer.alias.copy_(torch.from_numpy(refined).to(quantizer.alias.device))
-    after = len(np.unique(np.concatenate([refined[part_raw] for part_raw in raw])))
-    return LumpabilityReport(before, after)
+    transitions = (np.concatenate(now), np.concatenate(later), np.concatenate(actions))
+    n_actions = model.config.n_actions
+    refined = refine_blocks(alias, *transitions, n_actions, min_count, max_distance, significance)
+    joined = join_fringe_blocks(refined, *transitions, n_actions, significance=significance)
+    quantizer.alias.copy_(torch.from_numpy(joined).to(quantizer.alias.device))
+    seen = np.concatenate(raw)
+    after = len(np.unique(joined[seen]))
+    return LumpabilityReport(before, after, len(np.unique(refined[seen])) - after)

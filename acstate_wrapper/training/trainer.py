@@ -147,7 +147,9 @@ class TrainConfig:
         lumpability: then undo the merges whose codes lead elsewhere under some action on
             counted transitions (see :mod:`acstate_wrapper.training.lumpability`): the
             inverse loss tells rarely seen neighbours apart by little, their successors
-            plainly. False keeps the inverse criterion alone (AC-State as published).
+            plainly; and join the fringe codes, too rarely seen for the merge test, that
+            take a negligible share of every transition into another code's state.
+            False keeps the inverse criterion alone (AC-State as published).
         restart_until: fraction of ``steps`` during which dead codes are restarted on
             random features (0: never; restarts late in training split states).
         val_fraction: the fraction of the trajectory held out for validation.
