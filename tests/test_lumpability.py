@@ -104,9 +104,9 @@ def test_join_fringe_blocks_joins_a_noise_split_of_a_state():
     expected = blocks.copy()
     expected[1] = 0
     assert join_fringe_blocks(blocks, now, later, actions, 2).tolist() == expected.tolist()
-    # the same fringe, but its moves under action 0 go where code 0's never do: kept
+    # the same fringe, but its moves go where code 0's never do: a state of its own, kept
     contradicting = later.copy()
-    contradicting[(now == 1) & (actions == 0)] = 4
+    contradicting[now == 1] = np.where(actions[now == 1] == 0, 4, 8)
     kept = join_fringe_blocks(blocks, now, contradicting, actions, 2)
     assert kept.tolist() == blocks.tolist()
     with pytest.raises(ValueError, match="one entry per transition"):

@@ -265,11 +265,12 @@ def join_fringe_blocks(
     it so small a share of its transitions that the Clopper-Pearson upper bound at
     ``significance`` stays below ``share`` (see :data:`FRINGE_SHARE`). It joins block
     ``S`` when, for at least half of its incoming transitions, their (block, action)
-    leads to ``S`` (:data:`LEAD_SHARE`), and none of its own moves under an action goes
-    where ``S``'s moves under it never do. A block seen too rarely for the bound to be
-    small (a far cell of a random walk) is never a fringe. Rounds repeat until none
-    joins (a fringe's moves into another fringe keep that one's share large until it
-    joins).
+    leads to ``S`` (:data:`LEAD_SHARE`), unless more than half of its own moves under an
+    action go where ``S``'s moves under it never do (a fringe may hold a few frames of
+    another state; a state of its own moves elsewhere under most actions). A block seen
+    too rarely for the bound to be small (a far cell of a random walk) is never a fringe.
+    Rounds repeat until none joins (a fringe's moves into another fringe keep that one's
+    share large until it joins).
 
     Example:
         >>> now = np.repeat([2, 3], 200)  # blocks 2 and 3 both lead to block 0 ...
@@ -328,7 +329,8 @@ def _join_fringe_round(
                 (pair[moves] % n_actions).tolist(), to[moves].tolist(), strict=True
             )
         ]
-        if all(p not in pair_ids or p * m + later in key_ids for p, later in taken):
+        contradicting = [p in pair_ids and p * m + later not in key_ids for p, later in taken]
+        if 2 * counts[moves][contradicting].sum() <= counts[moves].sum():
             blocks[blocks == ids[block]] = ids[target]
     return blocks
 
