@@ -86,8 +86,9 @@ of leading there. So a state reached from every predecessor with probability und
 would be taken for a fringe. Measured on saved models (``benchmarks/results/NOTES.md``,
 session 24): FrozenLakeOverlay seed 0's fringe codes, of 1 and 4 frames of two states,
 took at most 0.1% and 0.5% of a predecessor's moves and joined, then a third, of 6
-frames, whose one move in had come from one of them; CliffWalkingPanel seed 2's rarest
-codes (7-16 frames, the far cells) take 14-100% of some neighbour's moves and stay."""
+frames, one of whose moves in had come from one of them (1 of 1); CliffWalkingPanel seed
+2's rarest codes (7-16 frames, the far cells) take 14-100% of some neighbour's moves and
+stay."""
 LEAD_SHARE = 0.5
 """A (block, action)'s most common next block counts as where it leads when it takes at
 least this share of its transitions: a fringe joins the block its predecessors lead to."""
