@@ -371,8 +371,8 @@ def split_unlumpable(
     """Undo the merges of ``model``'s codebook whose members lead elsewhere under some
     action on the transitions of ``parts`` (see :func:`refine_blocks`), then join its
     fringe blocks (:func:`join_fringe_blocks`); return the codes used on ``parts``
-    before and after. A codebook without merges (finite scalar
-    quantization, or one not started) is left as it is."""
+    before and after. A codebook without merges (finite scalar quantization, or one not
+    started) is left as it is."""
     quantizer = model.quantizer
     if not hasattr(quantizer, "alias") or not bool(quantizer.initialised):
         used = len(np.unique(np.concatenate([model.encode(part.observations) for part in parts])))
