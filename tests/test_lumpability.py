@@ -113,28 +113,39 @@ def test_join_fringe_blocks_joins_a_noise_split_of_a_state():
         join_fringe_blocks(blocks, now, later[:5], actions, 2)
 
 
-def test_join_fringe_blocks_joins_in_rounds():
-    # fringes of states 0 and 1, and one move from code 1 to code 3: a share of code 1's
-    # few moves too large to bound below 0.1 until code 1 has joined code 0
-    now, later, actions = _ring_with_fringe(20_000, fringe_states=(0, 1))
-    step = int(np.flatnonzero((now == 1) & (actions == 0) & (later == 2))[0])
-    later[step], now[step + 1] = 3, 3
-    expected = np.arange(2 * RING)
-    expected[[1, 3]] = [0, 2]
-    joined = join_fringe_blocks(np.arange(2 * RING), now, later, actions, 2)
-    assert joined.tolist() == expected.tolist()
+def test_join_fringe_blocks_joins_a_run_of_fringes_at_once():
+    # a noise value that lasts 4 steps, 0.2% of the time, while the agent walks the ring:
+    # codes 2 s + 1 of every state, entered from the common codes by ~1% of their moves,
+    # but by most of the few moves of the fringe before (too large a share to bound)
+    rng = np.random.default_rng(0)
+    steps = 20_000
+    states, actions = [0], rng.integers(2, size=steps)
+    for action in actions:
+        states.append((states[-1] + 1 - int(action)) % RING)
+    noisy = np.zeros(steps + 1, dtype=bool)
+    for start in np.flatnonzero(rng.random(steps + 1) < 0.002):
+        noisy[start : start + 4] = True
+    raw = 2 * np.array(states) + noisy
+    now, later = raw[:-1], raw[1:]
+    within, entering = (later % 2 == 1) & (now % 2 == 1), (later % 2 == 1) & (now % 2 == 0)
+    assert within.sum() > 2 * entering.sum()  # most moves into a fringe come from one
+    expected = 2 * (np.arange(2 * RING) // 2)
     one_round = _join_fringe_round(
         np.arange(2 * RING), now, later, actions, 2, FRINGE_SHARE, SIGNIFICANCE
     )
-    assert one_round[3] == 3 and one_round[1] == 0
+    assert one_round.tolist() == expected.tolist()
+    joined = join_fringe_blocks(np.arange(2 * RING), now, later, actions, 2)
+    assert joined.tolist() == expected.tolist()
 
 
 def test_join_fringe_blocks_keeps_a_rarely_seen_state_and_halves_of_a_state():
-    # block 3 is seen 6 times, but takes every transition of block 2 under action 1
-    now = np.repeat([2, 2, 3], [200, 6, 6])
-    later = np.repeat([0, 3, 0], [200, 6, 6])
-    actions = np.repeat([0, 1, 0], [200, 6, 6])
-    blocks = np.arange(4)
+    # block 3 is seen 6 times, but takes every transition of block 2 under action 1; block
+    # 4, a cell beyond it, is seen 3 times and entered from block 3 alone, which also takes
+    # a small share of block 0's moves: both far cells stay
+    now = np.repeat([2, 2, 3, 3, 4, 0, 0], [200, 6, 6, 3, 3, 400, 1])
+    later = np.repeat([0, 3, 0, 4, 3, 2, 3], [200, 6, 6, 3, 3, 400, 1])
+    actions = np.repeat([0, 1, 0, 1, 0, 0, 0], [200, 6, 6, 3, 3, 400, 1])
+    blocks = np.arange(5)
     assert join_fringe_blocks(blocks, now, later, actions, 2).tolist() == blocks.tolist()
     # a noise bit on half the steps: each state's two codes take half of every move
     now, later, actions = _ring_walk(20_000)

@@ -21,7 +21,12 @@ per action, and a neighbour's code leads elsewhere under most of them.
 The same counts then join *fringe* codes (:func:`join_fringe_blocks`): a code that holds
 a few noise values of a common state, too rarely seen for the merge test to test, takes a
 negligible share of every transition into that state, where a state's own code takes
-all of some predecessor's transitions under some action however rarely it is seen.
+all of some predecessor's transitions under some action however rarely it is seen. A
+noise value that lasts while the agent moves leaves a run of such codes, each entered
+from the common codes by a negligible share but from the one before by most of its few
+moves: a run joins as a set entered only by negligible shares. FrozenLake under a
+``lighting`` drift (``benchmarks/results/NOTES.md``, session 25): a run of three codes of
+2-3 frames joined, 14 codes to 12 for 11 states.
 
 The refinement works on the quantizer's merges: each observation's nearest code vector
 (its *raw* code) keeps its vector when merged (``alias``), so a split gives the raw codes
@@ -42,6 +47,7 @@ Example:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -49,6 +55,7 @@ from scipy.stats import beta, chi2
 
 from acstate_wrapper.data import Trajectory
 from acstate_wrapper.nn.model import ACStateModel
+from acstate_wrapper.training.parsimony import MIN_EVIDENCE
 
 MIN_COUNT = 5
 """Transitions a raw code needs under an action before its next-block distribution under
@@ -264,14 +271,22 @@ def join_fringe_blocks(
 
     A block is a fringe when every (other block, action) with a transition into it sends
     it so small a share of its transitions that the Clopper-Pearson upper bound at
-    ``significance`` stays below ``share`` (see :data:`FRINGE_SHARE`). It joins block
-    ``S`` when, for at least half of its incoming transitions, their (block, action)
-    leads to ``S`` (:data:`LEAD_SHARE`), unless more than half of its own moves under an
+    ``significance`` stays below ``share`` (see :data:`FRINGE_SHARE`). Fringes come in
+    runs: a noise value that lasts while the agent moves gives each state it visits a
+    fringe code, and each takes a large share of the few moves of the one before. So a
+    set of blocks is a fringe when every move into it from outside takes a small share;
+    the blocks it may hold are the plain fringes and those too rarely seen for the merge
+    test (fewer than :data:`~acstate_wrapper.training.parsimony.MIN_EVIDENCE`
+    transitions in), and a block that a block outside the set enters by a large share
+    leaves it (a far cell of a random walk, entered from a common neighbour, and then
+    the cells beyond it).
+
+    A fringe joins block ``S`` when, for at least half of its incoming transitions,
+    their (block, action) leads to ``S`` (:data:`LEAD_SHARE`), a fringe's move read as
+    the move of the block it joins; unless more than half of its own moves under an
     action go where ``S``'s moves under it never do (a fringe may hold a few frames of
-    another state; a state of its own moves elsewhere under most actions). A block seen
-    too rarely for the bound to be small (a far cell of a random walk) is never a fringe.
-    Rounds repeat until none joins (a fringe's moves into another fringe keep that one's
-    share large until it joins).
+    another state; a state of its own moves elsewhere under most actions). Rounds repeat
+    until none joins (joined blocks pool their transitions).
 
     Example:
         >>> now = np.repeat([2, 3], 200)  # blocks 2 and 3 both lead to block 0 ...
@@ -290,6 +305,25 @@ def join_fringe_blocks(
     return blocks
 
 
+class _Moves(NamedTuple):
+    """Counted transitions between blocks (renumbered ``0 .. m-1``), one entry per
+    distinct (block, action, next block): ``count`` of them; ``small``: the upper bound
+    on their share of the (block, action)'s transitions is below the fringe share;
+    ``lead``: where that (block, action) leads (:func:`_leads`, -1: nowhere)."""
+
+    source: np.ndarray
+    action: np.ndarray
+    to: np.ndarray
+    count: np.ndarray
+    small: np.ndarray
+    lead: np.ndarray
+
+    @property
+    def between(self) -> np.ndarray:
+        """The moves from one block into another."""
+        return self.source != self.to
+
+
 def _join_fringe_round(
     blocks: np.ndarray,
     raw_now: np.ndarray,
@@ -301,39 +335,117 @@ def _join_fringe_round(
 ) -> np.ndarray:
     """One round of :func:`join_fringe_blocks`: every fringe of ``blocks`` now joins."""
     blocks = blocks.copy()
-    b_now, b_next = blocks[raw_now], blocks[raw_next]
+    ids, moves = _counted_moves(
+        blocks[raw_now], blocks[raw_next], actions, n_actions, share, significance
+    )
+    m = len(ids)
+    arrivals = np.bincount(moves.to[moves.between], moves.count[moves.between], minlength=m)
+    large = np.bincount(moves.to[moves.between & ~moves.small], minlength=m)
+    allowed = (arrivals > 0) & ((large == 0) | (arrivals < MIN_EVIDENCE))
+    while True:
+        fringe = _entered_by_small_shares(moves, allowed)
+        target = _fringe_targets(moves, fringe, n_actions)
+        unresolved = target < 0
+        target[unresolved] = np.flatnonzero(unresolved)
+        rejected = unresolved | _contradicted(moves, target, fringe & ~unresolved)
+        if not rejected.any():
+            break
+        allowed &= ~rejected
+    for block in np.flatnonzero(fringe).tolist():
+        blocks[blocks == ids[block]] = ids[target[block]]
+    return blocks
+
+
+def _counted_moves(
+    b_now: np.ndarray,
+    b_next: np.ndarray,
+    actions: np.ndarray,
+    n_actions: int,
+    share: float,
+    significance: float,
+) -> tuple[np.ndarray, _Moves]:
+    """The block ids seen in the transitions ``b_now -> b_next`` (block ids), and the
+    transitions counted between them."""
     ids, index = np.unique(np.concatenate([b_now, b_next]), return_inverse=True)
     m = len(ids)
     source = index[: len(b_now)] * n_actions + actions  # (block, action) of each transition
     keys, counts = np.unique(source * m + index[len(b_now) :], return_counts=True)
     pair, to = keys // m, keys % m
-    pairs, pair_of = np.unique(pair, return_inverse=True)
+    _, pair_of = np.unique(pair, return_inverse=True)
     totals = np.bincount(pair_of, weights=counts)[pair_of]
-    leads = _leads(pair_of, to, counts, totals)
-    own = pair // n_actions == to
     upper = np.ones(len(keys))
     below = counts < totals
     upper[below] = beta.ppf(1.0 - significance, counts[below] + 1, totals[below] - counts[below])
-    incoming = np.bincount(to[~own], minlength=m) > 0
-    fringe = incoming & (np.bincount(to[~own & (upper >= share)], minlength=m) == 0)
-    pair_ids, key_ids = set(pairs.tolist()), set(keys.tolist())
+    lead = _leads(pair_of, to, counts, totals)
+    return ids, _Moves(pair // n_actions, pair % n_actions, to, counts, upper < share, lead)
+
+
+def _entered_by_small_shares(moves: _Moves, allowed: np.ndarray) -> np.ndarray:
+    """The largest set of ``allowed`` blocks that every move from outside into it enters
+    by a small share: a block entered by a large share from outside leaves, which can
+    open the set to the blocks it enters."""
+    inside = allowed.copy()
+    while True:
+        entering = moves.between & ~moves.small & ~inside[moves.source]
+        leaving = inside & (np.bincount(moves.to[entering], minlength=len(inside)) > 0)
+        if not leaving.any():
+            return inside
+        inside &= ~leaving
+
+
+def _fringe_targets(moves: _Moves, fringe: np.ndarray, n_actions: int) -> np.ndarray:
+    """The block each ``fringe`` block joins (-1: none found), the others themselves:
+    where its incoming (block, action)s lead, a fringe's read as its target's, for at
+    least half of its incoming transitions. Targets spread along runs of fringes."""
+    m = len(fringe)
+    target = np.where(fringe, -1, np.arange(m))
+    pairs_now = moves.source * n_actions + moves.action
+    lead_of = dict(zip(pairs_now.tolist(), moves.lead.tolist(), strict=True))
+    found = True
+    while found:
+        found = False
+        for block in np.flatnonzero(target < 0).tolist():
+            into = moves.between & (moves.to == block) & (target[moves.source] >= 0)
+            pairs = target[moves.source[into]] * n_actions + moves.action[into]
+            leads = np.array([lead_of.get(p, -1) for p in pairs.tolist()], dtype=np.int64)
+            voting = (leads >= 0) & (leads != block)
+            votes = np.bincount(leads[voting], moves.count[into][voting], minlength=m)
+            best = int(votes.argmax())
+            incoming = moves.count[moves.between & (moves.to == block)].sum()
+            if votes[best] > 0 and 2 * votes[best] >= incoming:
+                target[block] = best
+                found = True
+    final = target.copy()
+    for block in np.flatnonzero(fringe & (target >= 0)).tolist():
+        joins, hops = int(target[block]), 0
+        while fringe[joins] and target[joins] >= 0 and hops < m:  # a fringe: follow it
+            joins, hops = int(target[joins]), hops + 1
+        final[block] = -1 if fringe[joins] else joins
+    return final
+
+
+def _contradicted(moves: _Moves, target: np.ndarray, fringe: np.ndarray) -> np.ndarray:
+    """The ``fringe`` blocks more than half of whose own moves, read as their target's
+    (``target[block]``) and with every next block read as its target, go where the
+    target's moves under that action never do."""
+    contradicted = np.zeros(len(fringe), dtype=bool)
+    to = target[moves.to]
     for block in np.flatnonzero(fringe).tolist():
-        into = ~own & (to == block) & (leads >= 0)
-        votes = np.bincount(leads[into], weights=counts[into], minlength=m)
-        target = int(votes.argmax())
-        if votes[target] < 0.5 * counts[~own & (to == block)].sum():
-            continue
-        moves = pair // n_actions == block  # its own moves, read as the target's
-        taken = [
-            (target * n_actions + action, target if later == block else later)
-            for action, later in zip(
-                (pair[moves] % n_actions).tolist(), to[moves].tolist(), strict=True
+        own, theirs = moves.source == block, moves.source == target[block]
+        known = set(zip(moves.action[theirs].tolist(), to[theirs].tolist(), strict=True))
+        counted = set(moves.action[theirs].tolist())
+        bad = sum(
+            count
+            for action, later, count in zip(
+                moves.action[own].tolist(),
+                to[own].tolist(),
+                moves.count[own].tolist(),
+                strict=True,
             )
-        ]
-        contradicting = [p in pair_ids and p * m + later not in key_ids for p, later in taken]
-        if 2 * counts[moves][contradicting].sum() <= counts[moves].sum():
-            blocks[blocks == ids[block]] = ids[target]
-    return blocks
+            if action in counted and (action, later) not in known
+        )
+        contradicted[block] = 2 * bad > moves.count[own].sum()
+    return contradicted
 
 
 def _leads(
