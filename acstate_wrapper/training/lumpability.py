@@ -90,12 +90,13 @@ agent, so a code holding a fraction ``q`` of a state's frames takes about ``q`` 
 transition into the state; a state's own code takes all of a predecessor's transitions
 under the action that leads there (deterministic dynamics), or that action's probability
 of leading there. So a state reached from every predecessor with probability under this
-would be taken for a fringe. Measured on saved models (``benchmarks/results/NOTES.md``,
-session 24): FrozenLakeOverlay seed 0's fringe codes, of 1 and 4 frames of two states,
-took at most 0.1% and 0.5% of a predecessor's moves and joined, then a third, of 6
-frames, one of whose moves in had come from one of them (1 of 1); CliffWalkingPanel seed
-2's rarest codes (7-16 frames, the far cells) take 14-100% of some neighbour's moves and
-stay."""
+would be taken for a fringe, and so would a rarely seen region that only such moves
+enter, unless its own moves contradict the state it would join. Measured on saved
+models (``benchmarks/results/NOTES.md``, session 24): FrozenLakeOverlay seed 0's fringe
+codes, of 1 and 4 frames of two states, took at most 0.1% and 0.5% of a predecessor's
+moves and joined, and a third, of 6 frames, one of whose moves in had come from one of
+them (1 of 1); CliffWalkingPanel seed 2's rarest codes (7-16 frames, the far cells) take
+14-100% of some neighbour's moves and stay."""
 LEAD_SHARE = 0.5
 """A (block, action)'s most common next block counts as where it leads when it takes at
 least this share of its transitions: a fringe joins the block its predecessors lead to."""
