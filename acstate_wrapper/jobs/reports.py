@@ -166,8 +166,9 @@ def discovery_markdown(
             )
             if book.get("fringe_codes_joined"):
                 merged += (
-                    f" (after joining {book['fringe_codes_joined']} fringe codes: codes that "
-                    "took a negligible share of every transition into the state they joined)"
+                    f" (after joining {book['fringe_codes_joined']} fringe codes: codes, alone "
+                    "or in runs, that every move from the other codes entered by a "
+                    "negligible share)"
                 )
         if book.get("merge_bound_reached"):
             merged += (

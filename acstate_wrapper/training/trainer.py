@@ -148,7 +148,8 @@ class TrainConfig:
             counted transitions (see :mod:`acstate_wrapper.training.lumpability`): the
             inverse loss tells rarely seen neighbours apart by little, their successors
             plainly; and join the fringe codes, too rarely seen for the merge test, that
-            take a negligible share of every transition into another code's state.
+            take a negligible share of every transition into another code's state (alone,
+            or as a run that a lasting noise value leaves while the agent moves).
             False keeps the inverse criterion alone (AC-State as published).
         restart_until: fraction of ``steps`` during which dead codes are restarted on
             random features (0: never; restarts late in training split states).
