@@ -310,7 +310,8 @@ class _Moves(NamedTuple):
     """Counted transitions between blocks (renumbered ``0 .. m-1``), one entry per
     distinct (block, action, next block): ``count`` of them; ``small``: the upper bound
     on their share of the (block, action)'s transitions is below the fringe share;
-    ``lead``: where that (block, action) leads (:func:`_leads`, -1: nowhere)."""
+    ``lead``: where that (block, action) leads (:func:`_leads`, -1: nowhere);
+    ``between``: the entry moves from one block into another."""
 
     source: np.ndarray
     action: np.ndarray
@@ -318,11 +319,7 @@ class _Moves(NamedTuple):
     count: np.ndarray
     small: np.ndarray
     lead: np.ndarray
-
-    @property
-    def between(self) -> np.ndarray:
-        """The moves from one block into another."""
-        return self.source != self.to
+    between: np.ndarray
 
 
 def _join_fringe_round(
@@ -378,7 +375,9 @@ def _counted_moves(
     below = counts < totals
     upper[below] = beta.ppf(1.0 - significance, counts[below] + 1, totals[below] - counts[below])
     lead = _leads(pair_of, to, counts, totals)
-    return ids, _Moves(pair // n_actions, pair % n_actions, to, counts, upper < share, lead)
+    source_block = pair // n_actions
+    small = upper < share
+    return ids, _Moves(source_block, pair % n_actions, to, counts, small, lead, source_block != to)
 
 
 def _entered_by_small_shares(moves: _Moves, allowed: np.ndarray) -> np.ndarray:
@@ -402,18 +401,20 @@ def _fringe_targets(moves: _Moves, fringe: np.ndarray, n_actions: int) -> np.nda
     target = np.where(fringe, -1, np.arange(m))
     pairs_now = moves.source * n_actions + moves.action
     lead_of = dict(zip(pairs_now.tolist(), moves.lead.tolist(), strict=True))
+    entering = {
+        block: moves.between & (moves.to == block) for block in np.flatnonzero(fringe).tolist()
+    }
     found = True
     while found:
         found = False
         for block in np.flatnonzero(target < 0).tolist():
-            into = moves.between & (moves.to == block) & (target[moves.source] >= 0)
+            into = entering[block] & (target[moves.source] >= 0)
             pairs = target[moves.source[into]] * n_actions + moves.action[into]
             leads = np.array([lead_of.get(p, -1) for p in pairs.tolist()], dtype=np.int64)
             voting = (leads >= 0) & (leads != block)
             votes = np.bincount(leads[voting], moves.count[into][voting], minlength=m)
             best = int(votes.argmax())
-            incoming = moves.count[moves.between & (moves.to == block)].sum()
-            if votes[best] > 0 and 2 * votes[best] >= incoming:
+            if votes[best] > 0 and 2 * votes[best] >= moves.count[entering[block]].sum():
                 target[block] = best
                 found = True
     final = target.copy()
