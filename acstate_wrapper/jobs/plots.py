@@ -36,10 +36,13 @@ def _save(figure: Figure, path: str | Path) -> Path:
 
 
 def _draw_cooccurrence(figure, axes, counts: np.ndarray, title: str) -> None:
-    """One heat map of ``counts[ground, code]``, codes ordered by their most frequent state."""
+    """One heat map of ``counts[ground, code]``, codes ordered by their most frequent state;
+    each count one cell (no interpolation: 120 codes in a narrow panel would blur)."""
     used = np.flatnonzero(counts.sum(axis=0))
     order = used[np.argsort(counts[:, used].argmax(axis=0), kind="stable")]
-    image = axes.imshow(np.log1p(counts[:, order]), aspect="auto", cmap="viridis")
+    image = axes.imshow(
+        np.log1p(counts[:, order]), aspect="auto", cmap="viridis", interpolation="nearest"
+    )
     axes.set_xlabel(f"learned code ({len(order)} used, ordered by modal state)")
     axes.set_ylabel("ground-truth endogenous state")
     axes.set_title(title)
