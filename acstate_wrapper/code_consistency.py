@@ -44,8 +44,8 @@ defaults, seed 0; the raw :func:`transition_overlap` in brackets): NineMaze grid
 3,000 and 2,000 samples (100% accuracy) 1.000 (1.000, 1.000); DistractorArmSmall at
 14,000 samples with the previous release's arm settings (99.97% accuracy, 32 codes
 for 9 states) 0.988 (0.843: its split states' next codes vary, which the raw overlap
-alone took for disagreement); NineMaze at 1,000 samples (a distractor's tile, flagged by the
-chance check) 1.000 (0.831); 300 samples and 20 gradient steps 0.805 (0.717);
+alone took for disagreement); NineMaze at 1,000 samples (a distractor's tile, flagged by
+the chance check) 1.000 (0.831); 300 samples and 20 gradient steps 0.805 (0.717);
 CliffWalkingOverlay at 2,000 samples (39.6% accuracy, time stamps: all 128 codes used)
 0.235 (0.039)."""
 MAX_COUNTED_GAP = 0.1
@@ -64,9 +64,9 @@ the other on a distractor) score about 0; the index also falls when the seeds sp
 same states into codes differently, which is harmless, so only a low value is flagged.
 Measured (seeds 0 and 1, ``discover``'s held-out trajectory): NineMaze grid at 3,000
 samples 1.000; DistractorArmSmall at 14,000 (those settings: seed 0 99.97% accurate,
-32 codes for 9 states; neither seed's diagnosis finds a problem) 0.366; NineMaze at 1,000 samples
-0.854 (both seeds pick the same distractor tile on the same data, so this check does
-not see that case)."""
+32 codes for 9 states; neither seed's diagnosis finds a problem) 0.366; NineMaze at
+1,000 samples 0.854 (both seeds pick the same distractor tile on the same data, so this
+check does not see that case)."""
 BLOCK_DRAWS = 16
 """Random reassignments of the two blocks' transitions behind :func:`block_agreement`."""
 PRIOR_STRENGTH = 1.0

@@ -399,8 +399,8 @@ def _fringe_targets(moves: _Moves, fringe: np.ndarray, n_actions: int) -> np.nda
     least half of its incoming transitions. Targets spread along runs of fringes."""
     m = len(fringe)
     target = np.where(fringe, -1, np.arange(m))
-    pairs_now = moves.source * n_actions + moves.action
-    lead_of = dict(zip(pairs_now.tolist(), moves.lead.tolist(), strict=True))
+    lead_of = np.full(m * n_actions, -1, dtype=np.int64)  # where each (block, action) leads
+    lead_of[moves.source * n_actions + moves.action] = moves.lead
     entering = {
         block: moves.between & (moves.to == block) for block in np.flatnonzero(fringe).tolist()
     }
@@ -409,8 +409,7 @@ def _fringe_targets(moves: _Moves, fringe: np.ndarray, n_actions: int) -> np.nda
         found = False
         for block in np.flatnonzero(target < 0).tolist():
             into = entering[block] & (target[moves.source] >= 0)
-            pairs = target[moves.source[into]] * n_actions + moves.action[into]
-            leads = np.array([lead_of.get(p, -1) for p in pairs.tolist()], dtype=np.int64)
+            leads = lead_of[target[moves.source[into]] * n_actions + moves.action[into]]
             voting = (leads >= 0) & (leads != block)
             votes = np.bincount(leads[voting], moves.count[into][voting], minlength=m)
             best = int(votes.argmax())
