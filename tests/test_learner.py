@@ -32,7 +32,7 @@ from acstate_wrapper.nn.encoders import (
     default_encoder_kind,
 )
 from acstate_wrapper.nn.model import ACStateModel, ModelConfig
-from acstate_wrapper.training import pairs
+from acstate_wrapper.training import pairs, trainer
 from acstate_wrapper.training.evaluation import DiscoveryWarning, TrainDiagnosis
 from acstate_wrapper.training.trainer import MemorisationWarning, TrainConfig, train
 
@@ -98,6 +98,34 @@ def test_cached_encoder_inputs_train_exactly_as_uncached(maze_data, monkeypatch)
         cached.model.encode(test_traj.observations), uncached.model.encode(test_traj.observations)
     )
     assert cached.history == uncached.history
+
+
+def test_the_multi_tensor_adam_trains_exactly_as_the_per_tensor_loop(maze_data, monkeypatch):
+    """The trainer's ``foreach`` Adam changes speed, not results: every parameter to the
+    bit, the history and the codes."""
+    env, train_traj, test_traj = maze_data
+    config = dataclasses.replace(SMALL, steps=300)
+    runs = []
+    for foreach in (True, False):
+        real_adam = torch.optim.Adam
+        monkeypatch.setattr(
+            trainer.torch.optim,
+            "Adam",
+            lambda params, real_adam=real_adam, foreach=foreach, **kwargs: real_adam(
+                params, **{**kwargs, "foreach": foreach}
+            ),
+        )
+        runs.append(train(train_traj, config, env.observation_space, progress=False))
+        monkeypatch.undo()
+    multi, loop = runs
+    assert trainer._optimiser(multi.model, 1e-3).defaults["foreach"] is True
+    expected = loop.model.state_dict()
+    for name, value in multi.model.state_dict().items():
+        assert torch.equal(value, expected[name]), name
+    assert multi.history == loop.history
+    np.testing.assert_array_equal(
+        multi.model.encode(test_traj.observations), loop.model.encode(test_traj.observations)
+    )
 
 
 def test_negligible_gate_weights_are_exact_zeros(trained):

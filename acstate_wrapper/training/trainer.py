@@ -353,11 +353,16 @@ def model_config_for(
 
 def _optimiser(model: ACStateModel, lr: float) -> torch.optim.Adam:
     """Adam with the encoder and Gaussian bottleneck in group 0 (their rate changes once
-    quantizing, see :class:`TrainConfig`) and the inverse head in group 1."""
+    quantizing, see :class:`TrainConfig`) and the inverse head in group 1.
+
+    ``foreach=True`` on every device: torch picks it by itself only for CUDA tensors,
+    and on the CPU its update is the per-tensor loop's to the bit (checked on the
+    trainer's parameters and codes) at a fraction of the loop's overhead.
+    """
     encoder = [*model.encoder.parameters(), *model.gaussian.parameters()]
     ids = {id(p) for p in encoder}
     rest = [p for p in model.parameters() if id(p) not in ids]
-    return torch.optim.Adam([{"params": encoder}, {"params": rest}], lr=lr)
+    return torch.optim.Adam([{"params": encoder}, {"params": rest}], lr=lr, foreach=True)
 
 
 def _check_trajectory(trajectory: Trajectory, config: TrainConfig) -> None:
