@@ -105,19 +105,15 @@ def test_the_multi_tensor_adam_trains_exactly_as_the_per_tensor_loop(maze_data, 
     bit, the history and the codes."""
     env, train_traj, test_traj = maze_data
     config = dataclasses.replace(SMALL, steps=300)
-    runs = []
-    for foreach in (True, False):
-        real_adam = torch.optim.Adam
-        monkeypatch.setattr(
-            trainer.torch.optim,
-            "Adam",
-            lambda params, real_adam=real_adam, foreach=foreach, **kwargs: real_adam(
-                params, **{**kwargs, "foreach": foreach}
-            ),
-        )
-        runs.append(train(train_traj, config, env.observation_space, progress=False))
-        monkeypatch.undo()
-    multi, loop = runs
+    multi = train(train_traj, config, env.observation_space, progress=False)
+    real_adam = torch.optim.Adam
+    monkeypatch.setattr(
+        torch.optim,
+        "Adam",
+        lambda params, **kwargs: real_adam(params, **{**kwargs, "foreach": False}),
+    )
+    loop = train(train_traj, config, env.observation_space, progress=False)
+    monkeypatch.undo()
     assert trainer._optimiser(multi.model, 1e-3).defaults["foreach"] is True
     expected = loop.model.state_dict()
     for name, value in multi.model.state_dict().items():
