@@ -31,6 +31,8 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from acstate_wrapper.host_allocator import keep_large_blocks
+
 DEFAULT_ENV_ID = "ExoEnvs/NineMaze-v0"
 DEFAULT_ENV_KWARGS = {"obs_type": "grid"}
 EXPLORE_ENV_ID = "ExoEnvs/ResetMaze-v0"
@@ -606,6 +608,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
+    keep_large_blocks()
     try:
         args.run(args)
     except (ValueError, TypeError) as error:

@@ -165,7 +165,11 @@ def dynamics_difference_error(
     code_counts = np.zeros((n_codes, n_actions, n_codes))
     np.add.at(code_counts, (c, a, c2), 1.0)
     p_next_code = normalise_counts(code_counts)
-    predicted = np.einsum("gc,cad,dh->gah", p_code_given_endo, p_next_code, p_endo_given_code)
+    # Contracted one pair of axes at a time (matrix products), never as the one loop
+    # over (g, c, a, d, h) that a three-operand einsum runs: with hundreds of states and
+    # codes that loop took 24 s of a MiniGrid run's scoring.
+    next_endo_given_code = p_next_code @ p_endo_given_code
+    predicted = np.tensordot(p_code_given_endo, next_endo_given_code, axes=1)
 
     visited = np.zeros((n_endo, n_actions), dtype=bool)
     visited[g, a] = True

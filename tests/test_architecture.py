@@ -38,6 +38,7 @@ LAYERS: list[tuple[str, int, str]] = [
     ("acstate_wrapper.metrics", 10, "acstate_wrapper.foundation"),
     ("acstate_wrapper.ground_truth", 10, "acstate_wrapper.foundation"),
     ("acstate_wrapper.config_json", 10, "acstate_wrapper.foundation"),
+    ("acstate_wrapper.host_allocator", 10, "acstate_wrapper.foundation"),
     ("acstate_wrapper.nn", 11, "acstate_wrapper.nn"),
     ("acstate_wrapper.planning", 11, "acstate_wrapper.planning"),
     ("acstate_wrapper.training", 12, "acstate_wrapper.training"),
