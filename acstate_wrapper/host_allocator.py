@@ -35,6 +35,11 @@ M_MMAP_THRESHOLD = -3
 """glibc's ``mallopt`` parameter numbers (``malloc.h``)."""
 
 
+def runs_on_glibc() -> bool:
+    """Whether this process allocates with glibc's malloc (Linux with glibc)."""
+    return platform.system() == "Linux" and platform.libc_ver()[0] == "glibc"
+
+
 def thresholds_set_by_environment() -> bool:
     """Whether this process was started with its own glibc mmap or trim threshold."""
     tunables = os.environ.get("GLIBC_TUNABLES", "")
@@ -50,9 +55,7 @@ def keep_large_blocks(block_bytes: int = KEPT_BLOCK_BYTES) -> int | None:
     from the environment, or a value glibc refuses.
     """
     check_int(block_bytes, "block_bytes", 1, 2**31 - 1)
-    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
-        return None
-    if thresholds_set_by_environment():
+    if not runs_on_glibc() or thresholds_set_by_environment():
         return None
     mallopt = ctypes.CDLL(None).mallopt
     mallopt.argtypes = (ctypes.c_int, ctypes.c_int)

@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import subprocess
 import sys
 
 import pytest
 
-from acstate_wrapper.host_allocator import KEPT_BLOCK_BYTES, keep_large_blocks
+from acstate_wrapper.host_allocator import KEPT_BLOCK_BYTES, keep_large_blocks, runs_on_glibc
 
-GLIBC = platform.system() == "Linux" and platform.libc_ver()[0] == "glibc"
+GLIBC = runs_on_glibc()
+PAGES = (64 << 20) // os.sysconf("SC_PAGE_SIZE")
+"""Pages of the 64 MiB block each touch writes."""
 
 # Touches a 64 MiB block (above glibc's adaptive limit of 32 MiB) twice, freeing it between,
 # and prints the page faults of each touch and what keep_large_blocks returned.
@@ -50,12 +51,11 @@ def touch_twice(mode: str, **environment: str) -> dict:
 def test_a_raised_threshold_reuses_a_freed_large_block_without_faulting_it_in_again():
     default = touch_twice("default")
     kept = touch_twice("keep")
-    pages = (64 << 20) // os.sysconf("SC_PAGE_SIZE")
     # glibc's default maps the block afresh for each touch: every page faults both times.
-    assert default["faults"][1] > pages // 2
+    assert default["faults"][1] > PAGES // 2
     assert kept["kept"] == KEPT_BLOCK_BYTES
-    assert kept["faults"][0] > pages // 2
-    assert kept["faults"][1] < pages // 10
+    assert kept["faults"][0] > PAGES // 2
+    assert kept["faults"][1] < PAGES // 10
 
 
 @pytest.mark.skipif(not GLIBC, reason="the setting is glibc's; other allocators are left alone")
@@ -70,7 +70,7 @@ def test_a_raised_threshold_reuses_a_freed_large_block_without_faulting_it_in_ag
 def test_a_threshold_the_environment_sets_is_left_as_it_is(environment):
     run = touch_twice("keep", **environment)
     assert run["kept"] is None
-    assert run["faults"][1] > (64 << 20) // os.sysconf("SC_PAGE_SIZE") // 2
+    assert run["faults"][1] > PAGES // 2
 
 
 @pytest.mark.parametrize("bad", [0, -1, 2**31, 1.5])
