@@ -6,8 +6,9 @@ states whose futures differ (Levine, Stone and Zhang, 2024; see
 not Markov: in an environment whose controllable dynamics are deterministic, the
 counted transitions of a ``(code, action)`` pair spread over several next codes, and
 plans in that MDP go astray. :func:`markov_check` measures how deterministic the
-held-out transitions are (and, given one, how well a forward model predicts them) and
-says when to retrain with ``--objective acdf``. Stochastic dynamics, and codes that
+held-out transitions are (against the training codes' counted successors, where
+given; and, given one, how well a forward model predicts them) and says when to
+retrain with ``--objective acdf``. Stochastic dynamics, and codes that
 change at random on held-out frames, spread a pair's next codes too; given the training
 codes, :func:`history_gain` tells merged states apart from both: only for merged states
 does the step before predict the next code better.
@@ -33,7 +34,7 @@ import numpy as np
 from acstate_wrapper.code_consistency import Transitions, lookup
 
 DETERMINISM_THRESHOLD = 0.95
-"""Below this share of held-out transitions following their pair's likeliest successor,
+"""Below this share of held-out transitions going to their pair's likeliest next code,
 the latent MDP is reported as not Markov (an encoder right on 97.5% of steps keeps about
 0.95 of transitions, both ends right)."""
 
@@ -58,7 +59,9 @@ predicts what its pair does."""
 
 @dataclass
 class SplitPair:
-    """A ``(code, action)`` pair whose held-out successors spread over several codes."""
+    """A ``(code, action)`` pair whose held-out transitions miss its likeliest next code
+    (``top_share`` of its ``count`` held-out transitions go there; ``successors``: their
+    next codes, counted)."""
 
     code: int
     action: int
@@ -73,19 +76,24 @@ class MarkovReport:
 
     Attributes:
         determinism: share of held-out transitions (of well-visited pairs) that go to
-            their pair's most frequent next code; 1 for a Markov latent MDP of a
-            deterministic environment.
+            their pair's most frequent next code, counted on the training codes where
+            given (else on the held-out ones); 1 for a Markov latent MDP of a
+            deterministic environment whose codes mean the same in both runs.
         transitions: how many held-out transitions were counted.
-        split_pairs: the well-visited pairs below the threshold, worst first.
+        split_pairs: the counted pairs below the threshold, those that miss the most
+            transitions first.
         forward_loss: held-out ``-log P(c' | c, a)`` (nats) under the given forward
             model, or None.
         markov: whether ``determinism`` reaches the threshold; None when no pair was
             seen ``min_count`` times, so the check could not tell (many codes, or a
-            short held-out run).
+            short run).
         threshold: that threshold.
-        min_count: the visits a pair needs to be counted.
+        min_count: the visits a pair needs to be counted (in the training codes, where
+            given).
         history_gain: :func:`history_gain` against the training codes, or None (not
             given them).
+        on_training: whether the pairs' likeliest next codes were counted on the
+            training codes.
     """
 
     determinism: float
@@ -96,6 +104,7 @@ class MarkovReport:
     threshold: float = DETERMINISM_THRESHOLD
     min_count: int = 20
     history_gain: float | None = None
+    on_training: bool = False
 
     @property
     def merges_states(self) -> bool:
@@ -107,14 +116,17 @@ class MarkovReport:
         if self.markov is None:
             return (
                 "The Markov check could not tell: no (code, action) pair was seen "
-                f"{self.min_count} times in the held-out run. Score a longer held-out run "
-                "(`--eval-samples`); many codes for few held-out steps can also mean codes "
-                "that split states."
+                f"{self.min_count} times in the run that counts its next codes. Score a "
+                "longer run (`--samples`, `--eval-samples`); many codes for few steps can "
+                "also mean codes that split states."
             )
-        figures = (
-            f"{100 * self.determinism:.1f}% of {self.transitions} held-out transitions go to "
-            f"their (code, action) pair's most frequent next code"
+        where = (
+            "the next code their (code, action) pair leads to most often in the training run"
+            if self.on_training
+            else "their (code, action) pair's most frequent next code"
         )
+        share = f"{100 * self.determinism:.1f}% of {self.transitions} held-out transitions"
+        figures = f"{share} go to {where}"
         if self.forward_loss is not None:
             figures += f"; the forward model's held-out loss is {self.forward_loss:.3f} nats"
         if self.markov:
@@ -307,10 +319,12 @@ def markov_check(
         forward_probs: optional ``float[n_codes, n_actions, n_codes]`` forward model
             ``P(c' | c, a)``, e.g. ``LatentMDP.transition_probs()`` of the training codes.
         valid: optional ``bool[T]``: transitions to count (e.g. not across resets).
-        min_count: pairs seen fewer times are left out of the determinism figure.
+        min_count: pairs seen fewer times (in ``fitted``, where given) are left out of
+            the determinism figure.
         threshold: the determinism below which the report says "not Markov".
-        fitted: the training codes' transitions (:meth:`CodedSteps.along`), for
-            :func:`history_gain`: whether the spread comes from merged states.
+        fitted: the training codes' transitions (:meth:`CodedSteps.along`): each pair's
+            likeliest next code is counted on them (see :func:`check_steps`), and
+            :func:`history_gain` says whether the spread comes from merged states.
     """
     held = CodedSteps.along(codes, actions, valid)
     source, action, target = held.transitions
@@ -347,27 +361,43 @@ def check_steps(
     forward_loss: float | None = None,
 ) -> MarkovReport:
     """:func:`markov_check` on transitions already gathered (the trainer's held-out
-    block), counted by keys: memory follows the transitions, not the codebook's size."""
+    block), counted by keys: memory follows the transitions, not the codebook's size.
+
+    Each pair's likeliest next code is counted on ``fitted`` where given (the training
+    block: every held-out transition of a pair it saw ``min_count`` times is then
+    counted), else on ``held_out`` itself (pairs it saw ``min_count`` times). Counted
+    on the held-out block alone, a run with many codes for a short held-out run counts
+    few pairs: MiniGridEmpty8x8Overlay seed 0 (116 codes, 65.9% accurate) looked Markov
+    on the 20 held-out transitions of its one pair seen 20 times, while 70.5% of its
+    2,208 held-out transitions of pairs the training block saw 20 times go to the
+    training block's likeliest next code (``benchmarks/results/NOTES.md``, session 29).
+    """
     if not 0.0 < threshold <= 1.0:
         raise ValueError(f"threshold must be in (0, 1], got {threshold}")
     source, action, target = (np.asarray(a, np.int64) for a in held_out.transitions)
+    reference = held_out if fitted is None else fitted
+    ref_source, ref_action, ref_target = (np.asarray(a, np.int64) for a in reference.transitions)
+    width = int(max(target.max(initial=0), ref_target.max(initial=0))) + 1
     pair = source * n_actions + action
-    width = int(target.max(initial=0)) + 1
-    found = Successors.count(pair, target, width)
-    pairs, totals = found.pairs, found.totals
-    kept = totals >= min_count
-    counted = int(totals[kept].sum())
-    determinism = float(found.top_counts[kept].sum() / counted) if counted else 1.0
-    shares = found.top_counts / totals
+    counted_on = Successors.count(ref_source * n_actions + ref_action, ref_target, width)
+    well_seen = counted_on.totals >= min_count
+    likeliest = lookup(counted_on.pairs[well_seen], counted_on.likeliest[well_seen], pair, -1)
+    kept = likeliest >= 0
+    hits = kept & (target == likeliest)
+    counted = int(kept.sum())
+    determinism = float(hits.sum() / counted) if counted else 1.0
+    found = Successors.count(pair[kept], target[kept], width)
+    pair_hits = lookup(*np.unique(pair[hits], return_counts=True), found.pairs, 0)
+    shares = pair_hits / np.maximum(found.totals, 1)
     triple_pairs = found.triples // width
     split = []
-    for index in np.flatnonzero(kept & (shares < threshold)):
-        own = triple_pairs == pairs[index]
+    for index in np.flatnonzero(shares < threshold):
+        own = triple_pairs == found.pairs[index]
         split.append(
             SplitPair(
-                code=int(pairs[index] // n_actions),
-                action=int(pairs[index] % n_actions),
-                count=int(totals[index]),
+                code=int(found.pairs[index] // n_actions),
+                action=int(found.pairs[index] % n_actions),
+                count=int(found.totals[index]),
                 top_share=float(shares[index]),
                 successors=dict(
                     zip(
@@ -378,7 +408,7 @@ def check_steps(
                 ),
             )
         )
-    split.sort(key=lambda p: (p.top_share, -p.count))
+    split.sort(key=lambda p: (p.top_share - 1.0) * p.count)  # the most transitions missed
     gain = None if fitted is None else history_gain(fitted, held_out, n_actions)
     return MarkovReport(
         determinism=determinism,
@@ -389,4 +419,5 @@ def check_steps(
         threshold=threshold,
         min_count=min_count,
         history_gain=gain,
+        on_training=fitted is not None,
     )

@@ -311,6 +311,30 @@ def test_markov_check_says_when_it_cannot_tell():
     assert markov_check(codes, np.zeros(40, dtype=np.int64), min_count=2).markov
 
 
+def test_markov_check_counts_next_codes_on_the_training_codes():
+    """Many codes for a short held-out run: the held-out block alone sees no pair often
+    enough, the training codes' counted successors judge every held-out transition."""
+    rng = np.random.default_rng(0)
+    ring = np.arange(4001) % 50  # 50 codes, one action: 80 visits a pair in training
+    train_actions = np.zeros(4000, dtype=np.int64)
+    held = np.arange(201) % 50
+    wrong = rng.random(201) < 0.3  # codes that change at random on 30% of held-out frames
+    held[wrong] = rng.integers(50, size=int(wrong.sum()))
+    actions = np.zeros(200, dtype=np.int64)
+    alone = markov_check(held, actions, n_codes=50)
+    assert alone.markov is None and alone.transitions == 0
+    fitted = CodedSteps.along(ring, train_actions)
+    report = markov_check(held, actions, n_codes=50, fitted=fitted)
+    assert report.markov is False and report.transitions == 200
+    assert 0.3 < report.determinism < 0.7 and report.on_training
+    assert "most often in the training run" in report.message()
+    worst = report.split_pairs[0]
+    assert worst.top_share < 1 and sum(worst.successors.values()) == worst.count
+    # right codes in both runs: every held-out transition follows the training codes
+    clean = markov_check(np.arange(201) % 50, actions, n_codes=50, fitted=fitted)
+    assert clean.markov and clean.determinism == 1.0 and clean.transitions == 200
+
+
 def _slippery_ring(steps, seed=0):
     """A 6-state ring: action 0 moves on (or slips and stays, 30%), action 1 moves back."""
     rng = np.random.default_rng(seed)
