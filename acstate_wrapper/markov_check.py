@@ -388,7 +388,7 @@ def check_steps(
     determinism = float(hits.sum() / counted) if counted else 1.0
     found = Successors.count(pair[kept], target[kept], width)
     pair_hits = lookup(*np.unique(pair[hits], return_counts=True), found.pairs, 0)
-    shares = pair_hits / np.maximum(found.totals, 1)
+    shares = pair_hits / found.totals  # every pair found has a transition
     triple_pairs = found.triples // width
     split = []
     for index in np.flatnonzero(shares < threshold):

@@ -87,7 +87,7 @@ class TrainDiagnosis:
             and of one trained with another seed (None unless asked for: it costs a
             second training; see ``discover(agreement_seeds=2)``).
         determinism: the held-out block's share of one-step transitions that go to their
-            (code, action) pair's likeliest next code
+            (code, action) pair's likeliest next code, counted on the training block
             (:func:`~acstate_wrapper.markov_check.check_steps`; None before the codebook
             starts, or when no pair was seen often enough to tell).
         history_gain: how much better the step before predicts the held-out next codes
