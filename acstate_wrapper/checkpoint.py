@@ -55,7 +55,7 @@ from acstate_wrapper.nn.bottleneck import QUANTIZERS, BottleneckConfig
 from acstate_wrapper.nn.encoders import (
     ENCODER_KINDS,
     EncoderConfig,
-    default_encoder_kind,
+    encoder_kind,
     image_layout,
 )
 from acstate_wrapper.nn.heads import HEAD_KINDS, target_pool
@@ -239,7 +239,7 @@ def parameter_bound(config: ModelConfig) -> int:
     size = math.prod(shape)
     image = len(shape) == 3
     layout = image_layout(shape)
-    kind = default_encoder_kind(shape) if enc.kind == "auto" else enc.kind
+    kind = encoder_kind(shape, enc)
     first = size  # the widest input any first layer reads
     n_tiles = 1
     if kind == "cnn" and layout is not None:

@@ -58,7 +58,9 @@ def test_aggregate_rows_keeps_rows_of_every_seed_and_knows_error_columns():
 
 # ------------------------------------------------------------ the generality benchmark
 def test_generality_covers_every_case_of_the_issue():
-    assert len([c for c in CASES.values() if c.env_id in exo_envs.suite.SUITE_SPECS]) == 14
+    suite = [c for c in CASES.values() if c.env_id in exo_envs.suite.SUITE_SPECS]
+    assert len([c for c in suite if not c.env_kwargs]) == 14
+    assert CASES["CliffWalkingOverlay16x48"].env_kwargs == {"size": [16, 48]}
     assert CASES["distractorarm-small"].targets.accuracy == 99.8
     assert CASES["resetmaze-noreset-grid"].env_kwargs["num_reset_actions"] == 0
     assert CASES["housenav"].env_kwargs == {} and CASES["housenav"].samples == 20_000

@@ -22,7 +22,7 @@ from acstate_wrapper.checkpoint import (
 )
 from acstate_wrapper.data import Trajectory, collect_random, sample_pairs, segment_horizon
 from acstate_wrapper.jobs.discover import discover, score
-from acstate_wrapper.jobs.reports import warm_up_lines
+from acstate_wrapper.jobs.reports import encoder_lines, warm_up_lines
 from acstate_wrapper.metrics import evaluate_codes
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.nn.encoders import (
@@ -58,6 +58,9 @@ def test_small_maze_recovered_on_held_out_data(maze_data, trained):
     env, train_traj, test_traj = maze_data
     metrics, _, _, _ = score(trained.model, train_traj, test_traj, env)
     assert metrics.accuracy >= 0.99, metrics
+    # the action moves elements of the agent's tile only, so the tile encoder stays
+    assert trained.tile_check is not None and trained.tile_check.dependent[1:] == (0,)
+    assert trained.tile_check.dependent[0] > 0 and trained.model.tokenised
     assert metrics.dynamics_error <= 1.0, metrics
     assert metrics.parsimony >= 0.9, metrics
     assert trained.model.encoder.selected_token() == 0  # the controlled maze's tile
@@ -293,6 +296,47 @@ def test_default_encoder_kinds():
     assert default_encoder_kind((4, 84, 84)) == "cnn"  # a stack of grey frames, not 21 tiles
     assert default_encoder_kind((3, 80, 720)) == "cnn"
     assert BottleneckConfig(quantizer="fsq", fsq_levels=(4, 3)).num_codes == 12
+
+
+def corridor_trajectory(cells: int, steps: int = 3000, seed: int = 0) -> Trajectory:
+    """An agent stepping left (action 0) or right (1) along ``cells`` of the top row of an
+    ``8 x 16`` grid, two square tiles wide."""
+    actions = np.random.default_rng(seed).integers(2, size=steps)
+    position = np.zeros(steps + 1, np.int64)
+    for t, action in enumerate(actions):
+        position[t + 1] = np.clip(position[t] + 2 * action - 1, 0, cells - 1)
+    grid = np.zeros((steps + 1, 8, 16), np.float32)
+    grid[np.arange(steps + 1), 0, position] = 1.0
+    horizon = np.arange(steps, 0, -1)
+    return Trajectory(grid, actions, 2, np.ones(steps, bool), horizon, endo_states=position)
+
+
+def test_a_row_of_tiles_whose_agent_crosses_them_is_read_whole(tmp_path):
+    """The shape (8, 16) could be two tiles; where the agent walks across both, the action
+    moves elements in each, so the trainer reads the grid whole (the MLP), saves that
+    choice in the checkpoint, and its codes keep every cell apart on held-out steps;
+    where the agent keeps to one tile, the tile encoder stays."""
+    config = dataclasses.replace(SMALL, num_threads=1)
+    crossing = corridor_trajectory(16)
+    result = train(crossing, config, progress=False)
+    check = result.tile_check
+    assert check is not None and not check.keeps_tiles and min(check.dependent) > 0
+    assert not result.model.tokenised and result.model.config.encoder.kind == "mlp"
+    save_model(result.model, tmp_path / "crossing")
+    assert load_model(tmp_path / "crossing").config.encoder.kind == "mlp"
+    held_out = corridor_trajectory(16, 1500, seed=1)
+    train_codes = result.model.encode(crossing.observations)
+    test_codes = result.model.encode(held_out.observations)
+    metrics = evaluate_codes(
+        train_codes, crossing.endo_states, test_codes, held_out.endo_states, held_out.actions
+    )
+    assert metrics.accuracy >= 0.99, metrics
+    one_tile = trainer.Trainer(corridor_trajectory(8), config)
+    assert one_tile.tile_check is not None and one_tile.tile_check.keeps_tiles
+    assert one_tile.tile_check.dependent[1] == 0 and one_tile.model.tokenised
+    record = {"kind": "mlp", "action_dependent_per_tile": list(check.dependent)}
+    assert "reads the frame whole (`mlp`)" in encoder_lines(record)[0]
+    assert encoder_lines({"kind": "cnn"}) == []
 
 
 def test_the_cnn_reads_channels_first_and_grey_images_as_it_reads_rgb_frames():

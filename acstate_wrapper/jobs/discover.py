@@ -34,6 +34,7 @@ from acstate_wrapper.metrics import (
     evaluate_codes,
     exo_noise_figures,
 )
+from acstate_wrapper.nn.encoders import encoder_kind
 from acstate_wrapper.nn.model import ACStateModel
 from acstate_wrapper.planning.latent_mdp import LatentMDP
 from acstate_wrapper.run_folder import RUN_OUTPUTS, writes_folder
@@ -176,6 +177,15 @@ def codebook_record(result: TrainResult) -> dict[str, Any]:
     }
 
 
+def encoder_record(result: TrainResult) -> dict[str, Any]:
+    """The encoder trained and, where the data chose it, where the action acts per tile."""
+    config = result.model.config
+    record: dict[str, Any] = {"kind": encoder_kind(config.obs_shape, config.encoder)}
+    if result.tile_check is not None:
+        record["action_dependent_per_tile"] = list(result.tile_check.dependent)
+    return record
+
+
 def inputs_record(result: TrainResult) -> dict[str, float]:
     """How the encoder's inputs were weighed (empty where they were not), for the report."""
     dependence = result.action_dependence
@@ -316,6 +326,7 @@ def discover(
         exo=categorical_exo_figures(trajectory, held_out, train_codes, test_codes),
         codebook=codebook_record(result),
         warm_up_restarted_at=result.restarted_at,
+        encoder=encoder_record(result),
         inputs=inputs_record(result),
         diagnosis={
             **({} if diagnosis is None else diagnosis.as_dict()),

@@ -146,6 +146,15 @@ CASES: dict[str, Case] = {
             Targets(accuracy=95.0, dde=None, exo_ignoring=90.0),
         ),
         *[_suite_case(env_id) for env_id in SUITE_SPECS],
+        # CliffWalking's frame in its own 4x12 shape: three square tiles wide, crossed by
+        # the agent, so the encoder's pick has to come from the data, not the shape
+        Case(
+            "CliffWalkingOverlay16x48",
+            "ExoEnvs/CliffWalkingOverlay-v0",
+            20_000,
+            Targets(minutes=2.0),
+            {"size": [16, 48]},
+        ),
     ]
 }
 """Every case by name, in the order of the table."""

@@ -92,6 +92,10 @@ class DiscoveryReport:
     warm_up_restarted_at: int | None = None
     """The step at which the warm-up, still at chance, restarted narrow
     (``TrainConfig.narrow_restart``); None where it did not."""
+    encoder: dict[str, Any] = field(default_factory=dict)
+    """The encoder trained: ``kind`` (``"mlp"``, ``"cnn"`` or ``"tiles"``) and, where the
+    observation's shape could be a row of tiles, ``action_dependent_per_tile`` (see
+    :mod:`~acstate_wrapper.training.encoder_choice`)."""
     inputs: dict[str, float] = field(default_factory=dict)
     """How the encoder's inputs were weighed by their action dependence
     (``TrainConfig.weigh_inputs``): ``action_dependent_share`` (the share of input
@@ -176,7 +180,8 @@ def discovery_markdown(
                 "the held-out inverse loss"
             )
         lines += [f"Codebook of {book['size']} codes (grown to fit the data){merged}.", ""]
-    lines += warm_up_lines(report.warm_up_restarted_at) + inputs_lines(report.inputs)
+    lines += encoder_lines(report.encoder) + warm_up_lines(report.warm_up_restarted_at)
+    lines += inputs_lines(report.inputs)
     problems = report.diagnosis.get("problems", [])
     figures_line = diagnosis_figures(report.diagnosis)
     lines += [
@@ -189,6 +194,23 @@ def discovery_markdown(
     if "markov" in report.diagnosis:
         lines += [f"**Markov check:** {report.diagnosis['markov']['message']}", ""]
     return markdown_document(lines, figures)
+
+
+def encoder_lines(encoder: dict[str, Any]) -> list[str]:
+    """What the report says about an encoder that the data chose (nothing otherwise)."""
+    per_tile = encoder.get("action_dependent_per_tile")
+    if per_tile is None:
+        return []
+    counts = ", ".join(str(n) for n in per_tile)
+    if encoder["kind"] == "tiles":
+        verdict = "the encoder codes the tile the inverse model selects (`tiles`)"
+    else:
+        verdict = f"the encoder reads the frame whole (`{encoder['kind']}`)"
+    return [
+        f"The observation is {len(per_tile)} square tiles wide; input elements whose "
+        f"change depends on the action, per tile: {counts}, so {verdict}.",
+        "",
+    ]
 
 
 def warm_up_lines(restarted_at: int | None) -> list[str]:

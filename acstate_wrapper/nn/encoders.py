@@ -9,7 +9,11 @@ with the observation space's bounds, then standardised per element) to
   :data:`MIN_IMAGE_SIDE` a side -> ``"mlp"``;
 * 2-D grids or channels-last images made of several square tiles side by side (width a
   multiple of the height) -> ``"tiles"``: one token per tile, the prior that lets
-  AC-State pick out the controlled maze among exogenous ones cheaply;
+  AC-State pick out the controlled maze among exogenous ones cheaply. The shape cannot
+  tell such a row from one wide picture that the agent crosses, so the trainer keeps
+  the tiles only where the action acts in one of them
+  (:mod:`acstate_wrapper.training.encoder_choice`) and otherwise reads the frame whole
+  (:func:`whole_frame_kind`);
 * other images -> ``"cnn"``: ``(H, W, C)`` frames (Gymnasium's renders), ``(C, H, W)``
   (PyTorch's layout, and a stack of grey frames such as ``FrameStackObservation``'s) and
   larger ``(H, W)`` grey images, read as :func:`image_layout` says. Grey frames went to
@@ -131,23 +135,43 @@ def image_layout(obs_shape: tuple[int, ...]) -> ImageLayout | None:
 
 
 def default_encoder_kind(obs_shape: tuple[int, ...]) -> str:
-    """The encoder kind that suits observations of ``obs_shape`` (see module docstring)."""
+    """The encoder kind that suits observations of ``obs_shape`` (see module docstring);
+    where the shape could be a row of tiles, the trainer asks the data too
+    (:func:`~acstate_wrapper.training.encoder_choice.choose_encoder`)."""
+    return "tiles" if may_be_tiles(obs_shape) else whole_frame_kind(obs_shape)
+
+
+def may_be_tiles(obs_shape: tuple[int, ...]) -> bool:
+    """Whether ``obs_shape`` is a grid or channels-last image at least two square tiles
+    wide (its width a multiple of its height)."""
+    layout = image_layout(obs_shape)
+    if layout is None or layout.channels_first:
+        return False
+    height, width = layout.height, layout.width
+    return height > 0 and width % height == 0 and width // height > 1
+
+
+def whole_frame_kind(obs_shape: tuple[int, ...]) -> str:
+    """The encoder for observations of ``obs_shape`` read whole: ``"mlp"`` for vectors and
+    small grids, ``"cnn"`` for images."""
     layout = image_layout(obs_shape)
     if layout is None:
         return "mlp"
-    height, width = layout.height, layout.width
-    if not layout.channels_first and height > 0 and width % height == 0 and width // height > 1:
-        return "tiles"
-    if len(obs_shape) == 2 and min(height, width) < MIN_IMAGE_SIDE:
+    if len(obs_shape) == 2 and min(layout.height, layout.width) < MIN_IMAGE_SIDE:
         return "mlp"
     return "cnn"
+
+
+def encoder_kind(obs_shape: tuple[int, ...], config: EncoderConfig) -> str:
+    """The kind of encoder ``config`` builds for ``obs_shape`` (``"auto"`` resolved)."""
+    return default_encoder_kind(obs_shape) if config.kind == "auto" else config.kind
 
 
 def build_encoder(
     obs_shape: tuple[int, ...], low: float, high: float, config: EncoderConfig
 ) -> nn.Module:
     """Make the encoder that ``config`` names for observations of ``obs_shape``."""
-    kind = default_encoder_kind(obs_shape) if config.kind == "auto" else config.kind
+    kind = encoder_kind(obs_shape, config)
     if kind not in ENCODER_KINDS:
         raise ValueError(f"unknown encoder kind {kind!r}; use 'auto' or one of {ENCODER_KINDS}")
     if kind == "tiles" and len(obs_shape) not in (2, 3):

@@ -27,9 +27,10 @@ from tqdm.auto import tqdm
 from acstate_wrapper.data import Trajectory, eligible_steps
 from acstate_wrapper.nn.bottleneck import BottleneckConfig, codebook_stats
 from acstate_wrapper.nn.device import check_device_name, resolve_device
-from acstate_wrapper.nn.encoders import EncoderConfig
+from acstate_wrapper.nn.encoders import EncoderConfig, whole_frame_kind
 from acstate_wrapper.nn.model import ACStateModel, ModelConfig
 from acstate_wrapper.training.action_dependence import ActionDependence, action_dependence
+from acstate_wrapper.training.encoder_choice import TileCheck, check_tiles
 from acstate_wrapper.training.evaluation import (
     GATE_SETTLED,
     DiscoveryWarning,
@@ -276,6 +277,11 @@ class TrainResult:
     action_dependence: ActionDependence | None = None
     """How much each input element's change depends on the action, which weighs the
     encoder's inputs (``TrainConfig.weigh_inputs``), or None where it did not."""
+    tile_check: TileCheck | None = None
+    """Where the action acts, tile by tile, when the observation's shape made the ``"auto"``
+    encoder the tile-token one; the whole-frame encoder trained where the check found
+    the action acting in several tiles (see :mod:`~acstate_wrapper.training.encoder_choice`).
+    None where the shape did not ask."""
 
 
 SETTLED_VALIDATIONS = 2
@@ -418,11 +424,11 @@ class Trainer:
                 f"warm-start model expects observations {model.config.obs_shape}, the "
                 f"trajectory has {trajectory.obs_shape}"
             )
-        self.model = model.to(resolve_device(config.device)).train()
-        self.optimiser = _optimiser(model, config.lr)
-        cache = not self.objective.reads_observations
-        self.train_pairs = PairSource(train_part, model, cache)
-        self.val_pairs = PairSource(val_part, model, cache)
+        self._attach(model, train_part, val_part)
+        self.tile_check: TileCheck | None = None
+        if fresh and config.encoder.kind == "auto" and self.model.tokenised:
+            self._check_tiles(trajectory, observation_space)
+        model = self.model
         self.val_part = val_part
         self.action_dependence: ActionDependence | None = None
         if fresh:
@@ -443,6 +449,33 @@ class Trainer:
         self.history: list[dict[str, float]] = []
         self.running_loss = 0.0
         self._quantizing_from(0)  # a warm-started model is quantizing already
+
+    def _attach(self, model: ACStateModel, train_part: Trajectory, val_part: Trajectory) -> None:
+        """Train ``model``: on the run's device, with its optimiser and pair sources."""
+        self.model = model.to(resolve_device(self.config.device)).train()
+        self.optimiser = _optimiser(model, self.config.lr)
+        cache = not self.objective.reads_observations
+        self.train_pairs = PairSource(train_part, model, cache)
+        self.val_pairs = PairSource(val_part, model, cache)
+
+    def _check_tiles(
+        self, trajectory: Trajectory, observation_space: gym.spaces.Space | None
+    ) -> None:
+        """Keep the tile-token encoder that the shape chose only where the action acts in
+        one tile, else train the whole-frame encoder from the same seed
+        (:mod:`acstate_wrapper.training.encoder_choice`)."""
+        config, pairs = self.config, self.train_pairs
+        self.tile_check = check_tiles(
+            pairs.part, lambda t: pairs.prepared_rows(self.model, t), config.warmup_k
+        )
+        if self.tile_check.keeps_tiles:
+            return
+        encoder = replace(config.encoder, kind=whole_frame_kind(trajectory.obs_shape))
+        torch.manual_seed(config.seed)
+        model = ACStateModel(
+            model_config_for(trajectory, replace(config, encoder=encoder), observation_space)
+        )
+        self._attach(model, pairs.part, self.val_pairs.part)
 
     def _weigh_inputs(self) -> None:
         """Weigh the encoder's inputs by their action dependence at the warm-up's horizons."""
@@ -538,6 +571,7 @@ class Trainer:
             lumpability=lumpability,
             restarted_at=self.restarted_at,
             action_dependence=self.action_dependence,
+            tile_check=self.tile_check,
         )
 
     @property
