@@ -24,8 +24,6 @@ import argparse
 import contextlib
 import dataclasses
 import json
-import math
-import os
 import re
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
@@ -172,37 +170,18 @@ def _check_out(out: Path) -> Path:
 
 def _check_memory(env_id: str, kwargs: dict[str, Any], samples: int) -> None:
     """Refuse before collecting when ``samples`` observations cannot fit in memory."""
+    from acstate_wrapper.data import check_memory
     from acstate_wrapper.jobs.discover import make_env
 
     env = make_env(env_id, kwargs)
     space = env.observation_space
     env.close()
-    shape = tuple(space.shape or ())
-    itemsize = space.dtype.itemsize if space.dtype is not None else 8
-    need = samples * itemsize * math.prod(shape)
-    available = _available_memory()
-    if available is None:
-        return
-    if need > available:
-        raise ValueError(
-            f"{samples:,} observations of {env_id} ({shape}, {space.dtype}) need "
-            f"{need / 2**30:.1f} GiB, more than the {available / 2**30:.1f} GiB of free memory; "
-            "pass fewer --samples or a smaller observation (e.g. obs_type grid)"
-        )
-
-
-def _available_memory() -> int | None:
-    """Bytes of memory available to a new allocation (Linux ``MemAvailable``), or None."""
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemAvailable:"):
-                return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return None
+    check_memory(
+        samples,
+        tuple(space.shape or ()),
+        space.dtype if space.dtype is not None else "float64",
+        f"pass fewer --samples or a smaller observation of {env_id} (e.g. obs_type grid)",
+    )
 
 
 def _train_config(args: argparse.Namespace):
@@ -611,7 +590,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     keep_large_blocks()
     try:
         args.run(args)
-    except (ValueError, TypeError) as error:
+    except (ValueError, TypeError, MemoryError) as error:
         raise SystemExit(f"acstate {args.command}: {error}") from None
 
 

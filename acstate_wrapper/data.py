@@ -20,6 +20,8 @@ Example:
 from __future__ import annotations
 
 import json
+import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -279,6 +281,50 @@ def eligible_steps(trajectory: Trajectory) -> np.ndarray:
     return eligible
 
 
+RECORDING_FIX = (
+    "make the frames smaller (exo_envs.noise.Pixels(env, size=48), or "
+    "gymnasium.wrappers.ResizeObservation and GrayscaleObservation) or collect fewer steps"
+)
+
+
+def available_memory_bytes() -> int | None:
+    """Bytes of memory available to a new allocation (Linux ``MemAvailable``, else the
+    free physical pages), or None where the OS does not say."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_memory(steps: int, shape: tuple[int, ...], dtype: Any, fix: str) -> None:
+    """Refuse, before anything is allocated or any step taken, ``steps`` observations of
+    ``shape`` and ``dtype`` that do not fit in the free memory (``fix``: what to change).
+    ``np.empty`` would promise them, and the run would be killed for memory part way
+    through collecting (a 400x600 RGB render, 20,000 steps: 13.4 GiB).
+
+    Example:
+        >>> check_memory(20_001, (48, 48, 3), np.uint8, "collect fewer steps")
+        >>> check_memory(10**7, (4096, 4096, 3), np.uint8, "collect fewer steps")
+        Traceback (most recent call last):
+        ...
+        MemoryError: 10,000,000 observations of shape (4096, 4096, 3) uint8 need ...
+    """
+    need = steps * np.dtype(dtype).itemsize * math.prod(shape)
+    available = available_memory_bytes()
+    if available is not None and need > available:
+        raise MemoryError(
+            f"{steps:,} observations of shape {tuple(shape)} {np.dtype(dtype)} need "
+            f"{need / 2**30:.1f} GiB, more than the {available / 2**30:.1f} GiB of free "
+            f"memory; {fix}"
+        )
+
+
 class TrajectoryRecorder:
     """One trajectory recorded step by step into preallocated arrays.
 
@@ -300,6 +346,7 @@ class TrajectoryRecorder:
 
     def __init__(self, obs: Any, info: dict[str, Any], capacity: int, n_actions: int) -> None:
         obs = np.asarray(obs)
+        check_memory(capacity + 1, obs.shape, obs.dtype, RECORDING_FIX)
         self.observations = np.empty((capacity + 1, *obs.shape), dtype=obs.dtype)
         self.actions = np.zeros(capacity, dtype=np.int64)
         self.random_mask = np.zeros(capacity, dtype=bool)

@@ -269,6 +269,21 @@ def test_discover_refuses_samples_that_cannot_fit_in_memory(tmp_path, monkeypatc
         cli.main([*argv, "--out", str(tmp_path / "run")])
 
 
+def test_collecting_refuses_a_trajectory_that_cannot_fit_in_memory(monkeypatch):
+    """From Python too (the wrapper's pretraining, ``discover``): the recorder refuses
+    before the first step, with the fix, instead of being killed part way through."""
+    import acstate_wrapper.data as data
+
+    env = gym.make("ExoEnvs/NineMaze-v0")  # (80, 720, 3) frames: 173 KiB each
+    steps = []
+    env = gym.wrappers.TransformObservation(env, lambda obs: steps.append(1) or obs, None)
+    monkeypatch.setattr(data, "available_memory_bytes", lambda: 100 * 2**20)
+    with pytest.raises(MemoryError, match=r"1,001 observations .* GiB of free memory; make the"):
+        data.collect_random(env, 1000, seed=0, progress=False)
+    assert len(steps) == 1  # the reset's frame only: not one step was taken
+    data.collect_random(env, 500, seed=0, progress=False)  # 84 MiB: fits
+
+
 @pytest.mark.skipif(os.geteuid() == 0, reason="root may write read-only folders")
 def test_discover_refuses_a_read_only_folder(tmp_path, monkeypatch):
     _no_work(monkeypatch)
