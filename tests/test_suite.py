@@ -231,6 +231,10 @@ def test_stock_env_bad_inputs_name_the_fix():
         StockExoEnv("FrozenLake-v1", stock_kwargs={"is_slippery": True})
     with pytest.raises(ValueError, match="fickle_passenger=False"):
         StockExoEnv("Taxi-v4", stock_kwargs={"fickle_passenger": True})
+    # its obstacles move at random: refused as the reset enumerates the states, not at
+    # some later step with "a state its enumeration does not hold"
+    with pytest.raises(ValueError, match=r"Dynamic-Obstacles-5x5-v0 is stochastic .* action 0"):
+        StockExoEnv("MiniGrid-Dynamic-Obstacles-5x5-v0").reset(seed=0)
     with pytest.raises(TypeError, match="GroundTruth"):
         StockExoEnv("CartPole-v1")
     with pytest.raises(ValueError, match="size must be >= 1"):

@@ -6,7 +6,9 @@ stepping a scratch copy of the env through every action, and numbered in the ord
 found (contiguous ids, the reset state 0). A state is the agent's cell and heading, the
 carried object and the grid's object encoding (doors open, closed or locked; where a
 dropped key lies), because the full-grid frame shows all of them. The enumeration is
-shared by every env of the same id, kwargs and layout seed in a process.
+shared by every env of the same id, kwargs and layout seed in a process. An env whose
+own moves draw random numbers (MiniGrid-Dynamic-Obstacles) is refused as it is
+enumerated: its next state is not a function of the state and the action.
 
 Frames are MiniGrid's full-grid render without the view highlight
 (``get_frame(highlight=False)``), a function of the state.
@@ -133,6 +135,7 @@ class MiniGridGroundTruth(GroundTruth):
         scratch = copy.deepcopy(self.env.unwrapped)  # the live env is left as it is
         scratch.reset(seed=self.layout_seed)
         start = _key_of(scratch, scratch.grid.encode().tobytes())
+        self._refuse_stochastic(scratch, start)
         keys, index, rows = [start], {start: 0}, []
         n_actions = int(scratch.action_space.n)
         current = start[4]
@@ -156,6 +159,28 @@ class MiniGridGroundTruth(GroundTruth):
                 row.append(index[following])
             rows.append(row)
         return Enumeration(keys, index, np.array(rows, dtype=np.int64))
+
+    def _refuse_stochastic(self, scratch: Any, start: StateKey) -> None:
+        """Step every action from the reset state under two random streams: an env whose
+        own moves draw random numbers (MiniGrid-Dynamic-Obstacles moves its obstacles at
+        random) has no deterministic controllable state to enumerate. Leaves ``scratch``
+        in ``start``."""
+        name = self.env.spec.id if self.env.spec else type(self.env.unwrapped).__name__
+        for action in range(int(scratch.action_space.n)):
+            outcomes = set()
+            for stream in (1, 2):
+                _restore(scratch, start, b"")
+                scratch.np_random = np.random.default_rng(stream)
+                scratch.step(action)
+                outcomes.add(_key_of(scratch, scratch.grid.encode().tobytes()))
+            if len(outcomes) > 1:
+                raise ValueError(
+                    f"{name} is stochastic (from its reset state, action {action} leads to "
+                    "different states under two random streams: its own moves draw random "
+                    "numbers); an Ex-BMDP needs deterministic control: pick a MiniGrid env "
+                    "whose moves are deterministic"
+                )
+        _restore(scratch, start, b"")
 
     def read_state(self) -> int:
         assert self._key is not None, "reset() first"
