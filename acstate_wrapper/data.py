@@ -410,7 +410,7 @@ def discrete_action_count(space: gym.Space, what: str = "AC-State") -> int:
 
     Raises:
         TypeError: not a ``Discrete`` space (a ``Box`` gets the discretising wrapper).
-        ValueError: a ``Discrete`` space not starting at 0.
+        ValueError: a ``Discrete`` space not starting at 0, or of fewer than 2 actions.
 
     Example:
         >>> discrete_action_count(gym.spaces.Discrete(4))
@@ -436,7 +436,19 @@ def discrete_action_count(space: gym.Space, what: str = "AC-State") -> int:
             f"{what} needs a Discrete action space starting at 0, got {space}; wrap the env "
             "so that its actions are 0 .. n-1 (a gymnasium.ActionWrapper)"
         )
+    check_action_count(int(space.n), what)
     return int(space.n)
+
+
+def check_action_count(n_actions: int, what: str = "AC-State") -> None:
+    """Refuse fewer than two actions: the inverse model tells states apart by which
+    action leads between them, and with one there is nothing to tell."""
+    if n_actions < 2:
+        raise ValueError(
+            f"{what} needs at least 2 actions (the inverse model learns the state from "
+            f"which action was taken), got {n_actions}; an env with one action has no "
+            "controllable state to discover"
+        )
 
 
 RESEEDED_RUNS = 16

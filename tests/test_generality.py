@@ -13,7 +13,7 @@ import torch
 
 import exo_envs
 from acstate_wrapper.cli import main
-from acstate_wrapper.data import collect_random, discrete_action_count
+from acstate_wrapper.data import Trajectory, collect_random, discrete_action_count
 from acstate_wrapper.jobs import generality
 from acstate_wrapper.jobs.discover import collect_runs, discover, score
 from acstate_wrapper.jobs.explore import explore
@@ -192,6 +192,12 @@ def test_a_continuous_action_space_fails_early_naming_the_wrapper(tmp_path):
         discrete_action_count(gym.spaces.Discrete(3, start=1))
     with pytest.raises(TypeError, match="action space is Discrete"):
         discrete_action_count(gym.spaces.MultiDiscrete([2, 2]))
+    with pytest.raises(ValueError, match=r"at least 2 actions .* got 1"):
+        discrete_action_count(gym.spaces.Discrete(1))
+    steps = np.arange(30, 0, -1)
+    one_action = Trajectory(np.zeros((31, 2), np.float32), 0 * steps, 1, steps > 0, steps)
+    with pytest.raises(ValueError, match="training needs at least 2 actions"):
+        train(one_action, TrainConfig(steps=5), progress=False)
 
 
 # ------------------------------------------------------------ the default on an overlay

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from acstate_wrapper.data import Trajectory, eligible_steps
+from acstate_wrapper.data import Trajectory, check_action_count, eligible_steps
 from acstate_wrapper.nn.bottleneck import BottleneckConfig, codebook_stats
 from acstate_wrapper.nn.device import check_device_name, resolve_device
 from acstate_wrapper.nn.encoders import EncoderConfig, whole_frame_kind
@@ -372,6 +372,7 @@ def _optimiser(model: ACStateModel, lr: float) -> torch.optim.Adam:
 
 
 def _check_trajectory(trajectory: Trajectory, config: TrainConfig) -> None:
+    check_action_count(trajectory.n_actions, "training")
     if len(trajectory) < config.max_k + 1:
         raise ValueError(
             f"the trajectory has {len(trajectory)} steps, fewer than max_k + 1 = "
