@@ -30,6 +30,7 @@ from acstate_wrapper.nn.encoders import (
     CNNEncoder,
     EncoderConfig,
     default_encoder_kind,
+    whole_frame_kind,
 )
 from acstate_wrapper.nn.model import ACStateModel, ModelConfig
 from acstate_wrapper.training import pairs, trainer
@@ -295,6 +296,8 @@ def test_default_encoder_kinds():
     assert default_encoder_kind((48, 48)) == "cnn"  # a grey frame
     assert default_encoder_kind((4, 84, 84)) == "cnn"  # a stack of grey frames, not 21 tiles
     assert default_encoder_kind((3, 80, 720)) == "cnn"
+    assert default_encoder_kind((8, 20, 3)) == "mlp"  # too small for the convolutions
+    assert whole_frame_kind((8, 96, 3)) == "mlp" and whole_frame_kind((16, 48, 3)) == "cnn"
     assert BottleneckConfig(quantizer="fsq", fsq_levels=(4, 3)).num_codes == 12
 
 
@@ -355,13 +358,21 @@ def test_the_cnn_reads_channels_first_and_grey_images_as_it_reads_rgb_frames():
     one = CNNEncoder((48, 48, 1), 0.0, 255.0, config)
     grey.load_state_dict(one.state_dict())
     torch.testing.assert_close(one(frames[..., :1]), grey(frames[..., 0]))
-    for shape in ((4, 84, 84), (48, 48), (96, 96, 3)):
+    # a flat panorama keeps its height (pooled by its longer side, 32x384 would be 2x32)
+    for shape in ((4, 84, 84), (48, 48), (96, 96, 3), (32, 384, 3)):
         model_config = ModelConfig(
-            obs_shape=shape, obs_dtype="uint8", obs_low=0.0, obs_high=255.0, n_actions=3, max_k=4
+            obs_shape=shape,
+            obs_dtype="uint8",
+            obs_low=0.0,
+            obs_high=255.0,
+            n_actions=3,
+            max_k=4,
+            encoder=EncoderConfig(kind="cnn"),
         )
-        model = ACStateModel(model_config)
+        model = ACStateModel(model_config).eval()
         assert isinstance(model.encoder, CNNEncoder)
         assert sum(p.numel() for p in model.parameters()) <= parameter_bound(model_config)
+        assert model.encode(np.zeros((2, *shape), np.uint8)).shape == (2,)
 
 
 def test_discovery_without_ground_truth_trains_saves_and_reports(tmp_path):

@@ -5,8 +5,8 @@ with the observation space's bounds, then standardised per element) to
 ``float32[B, out_dim]`` features that the bottleneck then turns into a discrete code.
 :func:`default_encoder_kind` picks one from the observation shape:
 
-* 1-D vectors (or anything else that is not 2-D/3-D), and 2-D grids smaller than
-  :data:`MIN_IMAGE_SIDE` a side -> ``"mlp"``;
+* 1-D vectors (or anything else that is not 2-D/3-D), and 2-D grids and images smaller
+  than :data:`MIN_IMAGE_SIDE` a side -> ``"mlp"``;
 * 2-D grids or channels-last images made of several square tiles side by side (width a
   multiple of the height) -> ``"tiles"``: one token per tile, the prior that lets
   AC-State pick out the controlled maze among exogenous ones cheaply. The shape cannot
@@ -86,8 +86,8 @@ class EncoderConfig:
 
 
 MIN_IMAGE_SIDE = 16
-"""A 2-D observation at least this many elements a side (and not a row of tiles) is a
-grey image for the CNN; a smaller grid is read whole by the MLP."""
+"""A 2-D or 3-D observation at least this many elements a side (and not a row of tiles)
+is an image for the CNN; a smaller grid or image is read whole by the MLP."""
 
 
 @dataclass(frozen=True)
@@ -106,8 +106,11 @@ class ImageLayout:
         return x if self.channels_first else x.permute(0, 3, 1, 2)
 
     def cnn_pool(self, cnn_input: int) -> int:
-        """The average pooling that brings the longer side down to about ``cnn_input``."""
-        return max(1, max(self.height, self.width) // cnn_input)
+        """The average pooling that brings the shorter side down to about ``cnn_input``
+        (square frames: both). By the longer side, a flat frame would lose its height:
+        HouseNav's 32x384 panorama (``obs_layout="tiled"``) would be 2x32, too small for
+        the convolutions."""
+        return max(1, min(self.height, self.width) // cnn_input)
 
     def pooled_size_bound(self, pool: int) -> int:
         """At least the elements of one such image pooled by ``pool`` (either rounding)."""
@@ -153,11 +156,10 @@ def may_be_tiles(obs_shape: tuple[int, ...]) -> bool:
 
 def whole_frame_kind(obs_shape: tuple[int, ...]) -> str:
     """The encoder for observations of ``obs_shape`` read whole: ``"mlp"`` for vectors and
-    small grids, ``"cnn"`` for images."""
+    for grids and images less than :data:`MIN_IMAGE_SIDE` a side (the CNN's four strided
+    convolutions need 8 pixels a side), ``"cnn"`` for other images."""
     layout = image_layout(obs_shape)
-    if layout is None:
-        return "mlp"
-    if len(obs_shape) == 2 and min(layout.height, layout.width) < MIN_IMAGE_SIDE:
+    if layout is None or min(layout.height, layout.width) < MIN_IMAGE_SIDE:
         return "mlp"
     return "cnn"
 
