@@ -140,7 +140,7 @@ def image_layout(obs_shape: tuple[int, ...]) -> ImageLayout | None:
 def default_encoder_kind(obs_shape: tuple[int, ...]) -> str:
     """The encoder kind that suits observations of ``obs_shape`` (see module docstring);
     where the shape could be a row of tiles, the trainer asks the data too
-    (:func:`~acstate_wrapper.training.encoder_choice.choose_encoder`)."""
+    (:mod:`acstate_wrapper.training.encoder_choice`)."""
     return "tiles" if may_be_tiles(obs_shape) else whole_frame_kind(obs_shape)
 
 

@@ -28,8 +28,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from acstate_wrapper.data import Trajectory
-from acstate_wrapper.training.action_dependence import Rows, action_dependence
+from acstate_wrapper.training.action_dependence import ActionDependence
 
 MIN_TILE_SHARE = 0.99
 """The least share of the action-dependent elements in one tile that keeps the tiles."""
@@ -45,6 +44,33 @@ class TileCheck:
 
     dependent: tuple[int, ...]
 
+    @classmethod
+    def of(cls, dependence: ActionDependence) -> TileCheck:
+        """Count, per tile, the elements whose change depends on the first action, from
+        the :func:`~acstate_wrapper.training.action_dependence.action_dependence` of the
+        tile encoder's prepared input (its statistic shaped ``[n_tiles, token_size]``).
+
+        Example:
+            >>> import numpy as np, torch
+            >>> from acstate_wrapper.data import Trajectory
+            >>> from acstate_wrapper.training.action_dependence import action_dependence
+            >>> rng = np.random.default_rng(0)
+            >>> actions = rng.integers(2, size=600)
+            >>> grid = np.zeros((601, 8, 16), np.float32)    # two 8x8 tiles
+            >>> grid[1:, 0, 0] = np.cumsum(actions)          # the agent, in tile 0
+            >>> grid[:, 0, 8] = rng.random(601)              # noise, in tile 1
+            >>> part = Trajectory(grid, actions, 2, np.ones(600, bool), np.arange(600, 0, -1))
+            >>> tiles = lambda t: torch.from_numpy(grid[t]).reshape(len(t), 8, 2, 8)
+            >>> rows = lambda t: tiles(t).transpose(1, 2).reshape(len(t), 2, 64)
+            >>> TileCheck.of(action_dependence(part, rows, max_k=1))
+            TileCheck(dependent=(1, 0))
+            >>> grid[1:, 0, 8] = np.cumsum(actions)          # the agent acts in both tiles
+            >>> TileCheck.of(action_dependence(part, rows, max_k=1)).keeps_tiles
+            False
+        """
+        per_tile = (dependence.statistic > dependence.critical).sum(1)
+        return cls(tuple(int(n) for n in per_tile))
+
     @property
     def top_share(self) -> float | None:
         """The share of the action-dependent elements in the tile that holds most of
@@ -57,29 +83,3 @@ class TileCheck:
         """Whether the tile-token encoder suits the data (see the module docstring)."""
         share = self.top_share
         return share is None or share >= MIN_TILE_SHARE
-
-
-def check_tiles(part: Trajectory, rows: Rows, max_k: int) -> TileCheck:
-    """Count, per tile, the elements whose change over ``k = 1 .. max_k`` steps depends
-    on the first action (``rows(t)``: the tile encoder's prepared input of the steps
-    ``t`` of ``part``, ``[B, n_tiles, token_size]``).
-
-    Example:
-        >>> import numpy as np, torch
-        >>> rng = np.random.default_rng(0)
-        >>> actions = rng.integers(2, size=600)
-        >>> grid = np.zeros((601, 8, 16), np.float32)    # two 8x8 tiles
-        >>> grid[1:, 0, 0] = np.cumsum(actions)          # the agent, in tile 0
-        >>> grid[:, 0, 8] = rng.random(601)              # noise, in tile 1
-        >>> part = Trajectory(grid, actions, 2, np.ones(600, bool), np.arange(600, 0, -1))
-        >>> tiles = lambda t: torch.from_numpy(grid[t]).reshape(len(t), 8, 2, 8).transpose(1, 2)
-        >>> rows = lambda t: tiles(t).reshape(len(t), 2, 64)
-        >>> check_tiles(part, rows, max_k=1)
-        TileCheck(dependent=(1, 0))
-        >>> grid[1:, 0, 8] = np.cumsum(actions)          # the agent acts in both tiles
-        >>> check_tiles(part, rows, max_k=1).keeps_tiles
-        False
-    """
-    dependence = action_dependence(part, rows, max_k)
-    per_tile = (dependence.statistic > dependence.critical).flatten(1).sum(1)
-    return TileCheck(tuple(int(n) for n in per_tile))

@@ -30,7 +30,7 @@ from acstate_wrapper.nn.device import check_device_name, resolve_device
 from acstate_wrapper.nn.encoders import EncoderConfig, whole_frame_kind
 from acstate_wrapper.nn.model import ACStateModel, ModelConfig
 from acstate_wrapper.training.action_dependence import ActionDependence, action_dependence
-from acstate_wrapper.training.encoder_choice import TileCheck, check_tiles
+from acstate_wrapper.training.encoder_choice import TileCheck
 from acstate_wrapper.training.evaluation import (
     GATE_SETTLED,
     DiscoveryWarning,
@@ -458,6 +458,18 @@ class Trainer:
         cache = not self.objective.reads_observations
         self.train_pairs = PairSource(train_part, model, cache)
         self.val_pairs = PairSource(val_part, model, cache)
+        self._dependence: ActionDependence | None = None  # of this encoder's inputs
+
+    def _input_dependence(self) -> ActionDependence:
+        """The action dependence of the encoder's prepared inputs over the training part at
+        the warm-up's horizons, computed once per encoder (the tile check and the input
+        weights read the same statistic)."""
+        if self._dependence is None:
+            pairs, model = self.train_pairs, self.model
+            self._dependence = action_dependence(
+                pairs.part, lambda t: pairs.prepared_rows(model, t), self.config.warmup_k
+            )
+        return self._dependence
 
     def _check_tiles(
         self, trajectory: Trajectory, observation_space: gym.spaces.Space | None
@@ -466,9 +478,7 @@ class Trainer:
         one tile, else train the whole-frame encoder from the same seed
         (:mod:`acstate_wrapper.training.encoder_choice`)."""
         config, pairs = self.config, self.train_pairs
-        self.tile_check = check_tiles(
-            pairs.part, lambda t: pairs.prepared_rows(self.model, t), config.warmup_k
-        )
+        self.tile_check = TileCheck.of(self._input_dependence())
         if self.tile_check.keeps_tiles:
             return
         encoder = replace(config.encoder, kind=whole_frame_kind(trajectory.obs_shape))
@@ -480,13 +490,8 @@ class Trainer:
 
     def _weigh_inputs(self) -> None:
         """Weigh the encoder's inputs by their action dependence at the warm-up's horizons."""
-        model = self.model
-        self.action_dependence = action_dependence(
-            self.train_pairs.part,
-            lambda t: self.train_pairs.prepared_rows(model, t),
-            self.config.warmup_k,
-        )
-        model.encoder.weigh_inputs(self.action_dependence.weights())
+        self.action_dependence = self._input_dependence()
+        self.model.encoder.weigh_inputs(self.action_dependence.weights())
 
     def _build_probes(self) -> None:
         """The fixed held-out and training pairs scored at each validation (the same
