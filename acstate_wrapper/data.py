@@ -451,6 +451,50 @@ def check_action_count(n_actions: int, what: str = "AC-State") -> None:
         )
 
 
+def _box_observation_fix(space: gym.Space) -> str:
+    """How to turn observations of ``space`` (not a ``Box``) into ones AC-State encodes.
+
+    Example:
+        >>> _box_observation_fix(gym.spaces.Discrete(16))
+        'one-hot them first: gymnasium.wrappers.FlattenObservation(env)'
+    """
+    if isinstance(space, gym.spaces.Dict):
+        boxes = [key for key, entry in space.spaces.items() if isinstance(entry, gym.spaces.Box)]
+        if boxes:
+            return (
+                f"keep one Box entry ({', '.join(map(repr, boxes))}) first, e.g. "
+                f"gymnasium.wrappers.TransformObservation(env, lambda obs: obs[{boxes[0]!r}], "
+                f"env.observation_space[{boxes[0]!r}]) (for MiniGrid: "
+                "minigrid.wrappers.ImgObsWrapper, after RGBImgObsWrapper for pixels)"
+            )
+    if isinstance(space, gym.spaces.Discrete):
+        return "one-hot them first: gymnasium.wrappers.FlattenObservation(env)"
+    return "flatten them first: gymnasium.wrappers.FlattenObservation(env)"
+
+
+def check_box_observations(space: gym.Space, what: str = "AC-State") -> None:
+    """Refuse an observation space that is not a ``Box``, naming the wrapper that makes one.
+
+    The encoders read arrays of numbers; a ``Dict`` (MiniGrid's native observation, with
+    a text mission), a ``Discrete`` state index or a ``Tuple`` would be recorded as Python
+    objects or scalars and fail deep inside training. Every rollout checks this before its
+    first step, as it checks the action space.
+
+    Raises:
+        TypeError: ``space`` is not a ``Box``.
+
+    Example:
+        >>> check_box_observations(gym.spaces.Box(0, 255, (8, 8, 3), np.uint8))
+        >>> check_box_observations(gym.spaces.Discrete(16))  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        TypeError: AC-State encodes Box observations, got Discrete(16); one-hot them first: ...
+    """
+    if not isinstance(space, gym.spaces.Box):
+        fix = _box_observation_fix(space)
+        raise TypeError(f"{what} encodes Box observations, got {space}; {fix}")
+
+
 RESEEDED_RUNS = 16
 """Parts of a :func:`collect_random` run that start from seeds of their own. Not every
 episode: a reseed restarts every noise process with the agent, and one that starts from
@@ -499,6 +543,7 @@ def collect_random(
     Pass ``reseed=False`` for an env whose controllable layout follows the reset seed.
     """
     n_actions = discrete_action_count(env.action_space)
+    check_box_observations(env.observation_space)
     if n_steps < 1:
         raise ValueError(f"n_steps must be >= 1, got {n_steps}")
     # The policy's stream must be independent of the env's: reset(seed=s) seeds the env

@@ -110,3 +110,8 @@ def test_an_id_without_its_namespace_gets_the_namespaced_one_suggested():
         make_env("NineMaze-v0", {})
     with pytest.raises(ValueError, match=r"registered ExoEnvs ids: .*ExoEnvs/NineMaze-v0"):
         make_env("NoSuchMaze-v0", {})
+    with pytest.raises(ValueError, match=r"registers when imported .* 'package:Id'"):
+        make_env("NoSuchGrid-v0", {})  # as for a MiniGrid id before minigrid is imported
+    with pytest.raises(ValueError, match=r"cannot make 'nosuchpackage:Any-v0' \(No module"):
+        make_env("nosuchpackage:Any-v0", {})
+    assert make_env("minigrid:MiniGrid-Empty-8x8-v0", {}).spec.id == "MiniGrid-Empty-8x8-v0"

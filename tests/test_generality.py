@@ -200,6 +200,33 @@ def test_a_continuous_action_space_fails_early_naming_the_wrapper(tmp_path):
         train(one_action, TrainConfig(steps=5), progress=False)
 
 
+def test_observations_that_are_not_a_box_are_refused_before_collecting_or_training(tmp_path):
+    """A Dict, Discrete or Tuple observation would be recorded as Python objects or
+    scalars and fail deep inside training; every rollout and training names a fix."""
+    frozen = gym.make("FrozenLake-v1")  # Discrete(16) observations
+    fix = r"encodes Box observations, got Discrete\(16\); one-hot them first"
+    with pytest.raises(TypeError, match=fix):
+        collect_random(frozen, 10, seed=0, progress=False)
+    with pytest.raises(TypeError, match=fix):
+        discover("FrozenLake-v1", samples=50, eval_samples=10, progress=False)
+    with pytest.raises(TypeError, match="exploration encodes Box observations"):
+        explore(frozen, progress=False)
+    with pytest.raises(SystemExit, match=r"acstate discover: .*FlattenObservation"):
+        main(["discover", "Blackjack-v1", "--samples", "50", "--quiet", "--out", str(tmp_path)])
+    flat = gym.wrappers.FlattenObservation(frozen)  # the fix works
+    assert collect_random(flat, 10, seed=0, progress=False).obs_shape == (16,)
+    steps = np.arange(30, 0, -1)
+    objects = np.array([{"image": 0}] * 31, dtype=object)
+    with pytest.raises(TypeError, match="numeric observations, got dtype object"):
+        train(Trajectory(objects, 0 * steps, 2, steps > 0, steps), progress=False)
+    scalars = np.arange(31)
+    with pytest.raises(ValueError, match=r"one scalar per step .*FlattenObservation"):
+        train(Trajectory(scalars, 0 * steps, 2, steps > 0, steps), progress=False)
+    with pytest.raises(TypeError, match=r"training encodes Box observations, got Discrete"):
+        train(Trajectory(scalars[:, None], 0 * steps, 2, steps > 0, steps),
+              observation_space=frozen.observation_space, progress=False)  # fmt: skip
+
+
 # ------------------------------------------------------------ the default on an overlay
 def test_the_default_configuration_mostly_recovers_a_small_overlay_case():
     """FrozenLake at 24x24 px under the suite's three translucent moving blocks, which

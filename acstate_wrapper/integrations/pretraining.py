@@ -13,31 +13,15 @@ import numpy as np
 from gymnasium import spaces
 
 from acstate_wrapper.checkpoint import save_model
-from acstate_wrapper.data import Trajectory, collect_random, discrete_action_count
+from acstate_wrapper.data import (
+    Trajectory,
+    check_box_observations,
+    collect_random,
+    discrete_action_count,
+)
 from acstate_wrapper.integrations.encoder_source import PathLike
 from acstate_wrapper.training.trainer import TrainConfig, train
 from exo_envs.validation import check_int
-
-
-def box_observation_fix(space: spaces.Space) -> str:
-    """How to turn observations of ``space`` (not a ``Box``) into ones AC-State encodes.
-
-    Example:
-        >>> box_observation_fix(spaces.Discrete(16))
-        'one-hot them first: gymnasium.wrappers.FlattenObservation(env)'
-    """
-    if isinstance(space, spaces.Dict):
-        boxes = [key for key, entry in space.spaces.items() if isinstance(entry, spaces.Box)]
-        if boxes:
-            return (
-                f"keep one Box entry ({', '.join(map(repr, boxes))}) first, e.g. "
-                f"gymnasium.wrappers.TransformObservation(env, lambda obs: obs[{boxes[0]!r}], "
-                f"env.observation_space[{boxes[0]!r}]) (for MiniGrid: "
-                "minigrid.wrappers.ImgObsWrapper, after RGBImgObsWrapper for pixels)"
-            )
-    if isinstance(space, spaces.Discrete):
-        return "one-hot them first: gymnasium.wrappers.FlattenObservation(env)"
-    return "flatten them first: gymnasium.wrappers.FlattenObservation(env)"
 
 
 def _env_copy(env: gym.Env) -> gym.Env:
@@ -91,11 +75,7 @@ def pretrain_encoder(
             not ``Box``.
     """
     discrete_action_count(env.action_space, "pretraining an AC-State encoder")
-    if not isinstance(env.observation_space, spaces.Box):
-        raise TypeError(
-            f"AC-State encodes Box observations, got {env.observation_space}; "
-            + box_observation_fix(env.observation_space)
-        )
+    check_box_observations(env.observation_space, "pretraining an AC-State encoder")
     n_steps = check_int(n_steps, "pretrain_steps", low=2)
     config = config or TrainConfig()
     twin = _env_copy(env)

@@ -58,13 +58,20 @@ def make_env(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
 
     try:
         return gym.make(env_id, **env_kwargs)
-    except gym.error.Error as error:
+    except (gym.error.Error, ModuleNotFoundError) as error:
         namespaced = f"ExoEnvs/{env_id}"
         if namespaced in gym.registry:
             raise ValueError(f"cannot make {env_id!r}; did you mean {namespaced!r}?") from None
         known = ", ".join(sorted(i for i in gym.registry if i.startswith("ExoEnvs/")))
+        unknown = isinstance(error, (gym.error.NameNotFound, gym.error.NamespaceNotFound))
+        imports = (
+            ""
+            if ":" in env_id or not unknown
+            else "; an id that a package registers when imported needs the package named "
+            "first, 'package:Id' (e.g. 'minigrid:MiniGrid-Empty-8x8-v0')"
+        )
         raise ValueError(
-            f"cannot make {env_id!r} ({error}); registered ExoEnvs ids: {known}"
+            f"cannot make {env_id!r} ({error}){imports}; registered ExoEnvs ids: {known}"
         ) from None
 
 

@@ -39,7 +39,12 @@ import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
-from acstate_wrapper.data import Trajectory, TrajectoryRecorder, discrete_action_count
+from acstate_wrapper.data import (
+    Trajectory,
+    TrajectoryRecorder,
+    check_box_observations,
+    discrete_action_count,
+)
 from acstate_wrapper.ground_truth import GroundTruth, ground_truth_of
 from acstate_wrapper.jobs.planning_trials import PlanningResult, planning_success
 from acstate_wrapper.jobs.reports import ExploreProgress, ExploreReport, exploration_markdown
@@ -146,6 +151,7 @@ def explore(
     """
     config = config or ExploreConfig()
     n_actions = discrete_action_count(env.action_space, "exploration")
+    check_box_observations(env.observation_space, "exploration")
     timings = {"collect": 0.0, "train": 0.0}
     rng = np.random.default_rng(np.random.SeedSequence(config.seed).spawn(1)[0])
     obs, info = env.reset(seed=config.seed)

@@ -24,7 +24,12 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from acstate_wrapper.data import Trajectory, check_action_count, eligible_steps
+from acstate_wrapper.data import (
+    Trajectory,
+    check_action_count,
+    check_box_observations,
+    eligible_steps,
+)
 from acstate_wrapper.nn.bottleneck import BottleneckConfig, codebook_stats
 from acstate_wrapper.nn.device import check_device_name, resolve_device
 from acstate_wrapper.nn.encoders import EncoderConfig, whole_frame_kind
@@ -379,6 +384,19 @@ def _check_trajectory(trajectory: Trajectory, config: TrainConfig) -> None:
             f"{config.max_k + 1}; collect more steps or lower max_k"
         )
     observations = trajectory.observations
+    if observations.dtype.kind not in "biuf":
+        raise TypeError(
+            f"training needs numeric observations, got dtype {observations.dtype} (a Dict, "
+            "Tuple or Text observation space recorded as Python objects?); wrap the env so "
+            "that its observation space is a Box (see acstate_wrapper.data."
+            "check_box_observations)"
+        )
+    if observations.ndim < 2:
+        raise ValueError(
+            f"training needs an array per observation, got one scalar per step (shape "
+            f"{observations.shape}); one-hot a state index (gymnasium.wrappers."
+            "FlattenObservation) or give the observations shape (n, 1)"
+        )
     if observations.dtype.kind == "f" and not np.isfinite(observations).all():
         raise ValueError(
             "the trajectory's observations contain NaN or inf; clean them before training "
@@ -410,6 +428,8 @@ class Trainer:
         self.callbacks = tuple(callbacks)
         self.config = config = for_objective(config)
         self.objective = get_objective(config.objective)
+        if observation_space is not None:
+            check_box_observations(observation_space, "training")
         _check_trajectory(trajectory, config)
         train_part, val_part = trajectory.split(config.val_fraction, config.val_blocks)
         eligible_steps(train_part)
