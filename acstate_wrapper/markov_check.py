@@ -26,10 +26,12 @@ Example:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
+from scipy import sparse
 
 from acstate_wrapper.code_consistency import Transitions, lookup
 
@@ -50,6 +52,14 @@ to +0.005; two pairs of states merged +0.005 (4x4 FrozenLake) to +0.068 (8x8); e
 other state merged +0.06. Trained codes (1 thread, default ``TrainConfig``, fresh
 held-out run): CliffWalkingOverlay seed 4, 92.8% accurate, 93.3% deterministic, -0.0003:
 its errors are frames coded at random, not merged states."""
+
+MIN_TWO_STEP_EXCESS = 0.01
+"""The least :func:`two_step_excess` (a share of held-out two-step transitions, and at
+least two standard errors) that says spread transitions come from codes that change at
+random rather than from stochastic dynamics. Synthetic checks (20,000 random steps, the
+last fifth held out): ground-truth codes of slippery FrozenLake 4x4 and 8x8 and slippery
+CliffWalking score -0.007 to -0.014; codes of the deterministic ones with 10% and 30% of
+frames coded at random +0.096 to +0.17 (2%: +0.014 to +0.024)."""
 
 HISTORY_PRIOR = 2.0
 """Pseudo-transitions of ``P(c' | c, a)`` behind each counted
@@ -92,6 +102,7 @@ class MarkovReport:
             given).
         history_gain: :func:`history_gain` against the training codes, or None (not
             given them).
+        two_step: :func:`two_step_excess` against the training codes, or None.
         on_training: whether the pairs' likeliest next codes were counted on the
             training codes.
     """
@@ -105,11 +116,18 @@ class MarkovReport:
     min_count: int = 20
     history_gain: float | None = None
     on_training: bool = False
+    two_step: TwoStepExcess | None = None
 
     @property
     def merges_states(self) -> bool:
         """Whether the spread comes from merged states (see :func:`merges_states`)."""
         return merges_states(self.determinism, self.history_gain, self.threshold)
+
+    @property
+    def changes_at_random(self) -> bool:
+        """Whether the spread comes from codes that change at random (see
+        :func:`changes_at_random`)."""
+        return changes_at_random(self.determinism, self.history_gain, self.two_step, self.threshold)
 
     def message(self) -> str:
         """One paragraph for a report: the finding and, if not Markov, the fix."""
@@ -159,14 +177,35 @@ class MarkovReport:
                 f"{finding} The step before predicts more of them ({self._gain_text()}): "
                 f"the codes merge states with different futures, {acdf}"
             )
-        return (
+        no_merge = (
             f"{finding} The step before predicts no more of them ({self._gain_text()}), so "
-            "the codes do not merge states: the spread is the environment's own "
-            "(stochastic dynamics) or codes that change at random on held-out frames. In "
-            "an environment with deterministic controllable dynamics it is the latter: "
+            "the codes do not merge states"
+        )
+        wrong_frames = (
             "the encoder is wrong on part of the held-out run, often on exogenous noise "
             "the training run never showed; train on more samples that show more of it "
             "(runs with other seeds)."
+        )
+        if self.changes_at_random:
+            return (
+                f"{no_merge}; two steps on, the held-out codes are where the training "
+                "codes' latent MDP predicts more often than it predicts "
+                f"({self._excess_text()}), as when a frame is coded wrongly and the next "
+                "one right, which stochastic dynamics do not do: the codes change at "
+                f"random, and {wrong_frames}"
+            )
+        return (
+            f"{no_merge}: the spread is the environment's own (stochastic dynamics) or "
+            "codes that change at random on held-out frames. In an environment with "
+            f"deterministic controllable dynamics it is the latter: {wrong_frames}"
+        )
+
+    def _excess_text(self) -> str:
+        step = self.two_step
+        assert step is not None  # only called where the codes change at random
+        return (
+            f"by {100 * step.excess:.1f} ± {100 * step.standard_error:.1f}% of "
+            f"{step.transitions} two-step transitions, threshold {100 * MIN_TWO_STEP_EXCESS:.0f}%"
         )
 
     def _gain_text(self) -> str:
@@ -299,6 +338,88 @@ def history_gain(
     return float(np.mean((with_before == truth).astype(float) - (alone == truth)))
 
 
+@dataclass(frozen=True)
+class TwoStepExcess:
+    """What :func:`two_step_excess` found: the excess share, its standard error, and
+    how many held-out two-step transitions it was measured on."""
+
+    excess: float
+    standard_error: float
+    transitions: int
+
+    @property
+    def codes_change_at_random(self) -> bool:
+        """Whether the excess is large and clear (see :data:`MIN_TWO_STEP_EXCESS`)."""
+        return self.excess >= max(MIN_TWO_STEP_EXCESS, 2.0 * self.standard_error)
+
+
+def two_step_excess(
+    fitted: CodedSteps, held_out: CodedSteps, n_actions: int
+) -> TwoStepExcess | None:
+    """How much more often held-out codes two steps on are where a Markov latent MDP
+    predicts than it predicts (a Chapman-Kolmogorov test).
+
+    The training codes' counted ``P(c' | c, a)`` composed over two steps gives, from each
+    held-out ``(c_t, a_t, a_{t+1})``, a likeliest ``c_{t+2}`` and its probability. If the
+    codes are a Markov state, however stochastic the dynamics, the held-out ``c_{t+2}``
+    is that code as often as predicted (less, where few counts make the prediction
+    overconfident). A frame coded at random breaks both one-step transitions around it
+    but not the two-step one across it, so such codes land on the likeliest code more
+    often than the composition of their spread one-step counts predicts: the excess is
+    positive. :func:`history_gain` cannot see these errors, since a context with a
+    random middle code is seldom counted. None when no held-out transition has a
+    counted step before it, or none starts from a pair the training codes saw.
+
+    Example:
+        >>> actions = np.zeros(2000, dtype=np.int64)
+        >>> ring = np.arange(2001) % 5                # 0 -> 1 -> ... -> 4 -> 0
+        >>> wrong = np.random.default_rng(0).random(2001) < 0.1
+        >>> noisy = np.where(wrong, (ring + 2) % 5, ring)     # 10% coded wrongly
+        >>> steps = CodedSteps.along(noisy, actions)
+        >>> two_step_excess(steps, steps, n_actions=1).codes_change_at_random
+        True
+        >>> steps = CodedSteps.along(ring, actions)
+        >>> two_step_excess(steps, steps, n_actions=1).excess
+        0.0
+    """
+    later = np.flatnonzero(held_out.previous >= 0)
+    if not len(later):
+        return None
+    sets = [np.asarray(a, np.int64) for a in (*fitted.transitions, *held_out.transitions)]
+    used, labels = np.unique(np.concatenate([sets[i] for i in (0, 2, 3, 5)]), return_inverse=True)
+    now, following, held_now, held_next = np.split(
+        labels, np.cumsum([len(sets[i]) for i in (0, 2, 3)])
+    )
+    n, held_action = len(used), sets[4]
+    counts = sparse.csr_matrix(
+        (np.ones(len(now)), (now * n_actions + sets[1], following)), shape=(n * n_actions, n)
+    )
+    visits = np.asarray(counts.sum(1)).ravel()
+    forward = (sparse.diags(1.0 / np.maximum(visits, 1.0)) @ counts).tocsr()
+    first = held_out.previous[later]
+    start = held_now[first] * n_actions + held_action[first]
+    hits, predicted = np.zeros(len(later)), np.zeros(len(later))
+    kept = np.zeros(len(later), bool)
+    for action in np.unique(held_action[later]):
+        rows = np.flatnonzero(held_action[later] == action)
+        composed = (forward[start[rows]] @ forward[np.arange(n) * n_actions + action]).tocsr()
+        mass = np.asarray(composed.sum(1)).ravel()
+        kept[rows] = mass > 0
+        likeliest = np.asarray(composed.argmax(1)).ravel()
+        top = composed.max(1).toarray().ravel()
+        predicted[rows] = top / np.maximum(mass, 1e-300)
+        hits[rows] = likeliest == held_next[later[rows]]
+    if not kept.any():
+        return None
+    difference = hits[kept] - predicted[kept]
+    spread = float(difference.std(ddof=1)) if kept.sum() > 1 else 0.0
+    return TwoStepExcess(
+        excess=float(difference.mean()),
+        standard_error=spread / math.sqrt(int(kept.sum())),
+        transitions=int(kept.sum()),
+    )
+
+
 def markov_check(
     codes: np.ndarray,
     actions: np.ndarray,
@@ -350,6 +471,24 @@ def merges_states(
     :data:`MIN_HISTORY_GAIN`; None: not measured). Stochastic dynamics and codes that
     change at random gain nothing from it."""
     return determinism < threshold and gain is not None and gain >= MIN_HISTORY_GAIN
+
+
+def changes_at_random(
+    determinism: float,
+    gain: float | None,
+    two_step: TwoStepExcess | None,
+    threshold: float = DETERMINISM_THRESHOLD,
+) -> bool:
+    """Whether spread transitions (``determinism`` below ``threshold``), not from merged
+    states, come from codes that change at random: two steps on, the held-out codes are
+    where a Markov latent MDP predicts more often than it predicts
+    (:attr:`TwoStepExcess.codes_change_at_random`). Stochastic dynamics do not do that."""
+    return (
+        determinism < threshold
+        and not merges_states(determinism, gain, threshold)
+        and two_step is not None
+        and two_step.codes_change_at_random
+    )
 
 
 def check_steps(
@@ -410,6 +549,7 @@ def check_steps(
         )
     split.sort(key=lambda p: (p.top_share - 1.0) * p.count)  # the most transitions missed
     gain = None if fitted is None else history_gain(fitted, held_out, n_actions)
+    two_step = None if fitted is None else two_step_excess(fitted, held_out, n_actions)
     return MarkovReport(
         determinism=determinism,
         transitions=counted,
@@ -420,4 +560,5 @@ def check_steps(
         min_count=min_count,
         history_gain=gain,
         on_training=fitted is not None,
+        two_step=two_step,
     )

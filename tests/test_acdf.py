@@ -25,7 +25,13 @@ from acstate_wrapper.exact_losses import (
     stationary_distribution,
     verdict,
 )
-from acstate_wrapper.markov_check import MIN_HISTORY_GAIN, CodedSteps, history_gain, markov_check
+from acstate_wrapper.markov_check import (
+    MIN_HISTORY_GAIN,
+    MIN_TWO_STEP_EXCESS,
+    CodedSteps,
+    history_gain,
+    markov_check,
+)
 from acstate_wrapper.metrics import tabular_inverse_loss
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.planning.latent_mdp import LatentMDP
@@ -359,6 +365,28 @@ def test_markov_check_tells_merged_states_from_stochastic_dynamics():
     )
     assert report.merges_states and report.history_gain > 0.05
     assert "predicts more of them" in report.message() and "--objective acdf" in report.message()
+
+
+def test_markov_check_tells_codes_that_change_at_random_from_stochastic_dynamics():
+    """Slips spread a ring's next codes and so do frames coded at random; only the latter
+    land two steps on where the one-step counts, composed, predict less often."""
+    states, actions = _slippery_ring(6000)
+    fitted = CodedSteps.along(states[:4001], actions[:4000])
+    truth = markov_check(states[4000:], actions[4000:], fitted=fitted)
+    assert not truth.markov and not truth.changes_at_random
+    assert truth.two_step.excess < MIN_TWO_STEP_EXCESS and truth.two_step.transitions == 1999
+    rng = np.random.default_rng(1)
+    ring = np.r_[0, np.cumsum(np.where(actions == 0, 1, -1))] % 6  # no slips
+    wrong = rng.random(len(ring)) < 0.1  # 10% of the frames, in both runs
+    noisy = np.where(wrong, rng.integers(6, size=len(ring)), ring)
+    report = markov_check(
+        noisy[4000:], actions[4000:], fitted=CodedSteps.along(noisy[:4001], actions[:4000])
+    )
+    assert not report.markov and not report.merges_states and report.changes_at_random
+    assert report.two_step.excess > 0.05
+    assert "the codes change at random" in report.message()
+    assert "stochastic dynamics do not" in report.message()
+    assert "(stochastic dynamics) or codes" in truth.message()
 
 
 def test_history_gain_counts_only_transitions_with_a_step_before():

@@ -430,12 +430,20 @@ def test_diagnosis_problems_from_hand_values():
     doubtful = dataclasses.replace(scored, block_agreement=0.8, head_loss=1.2, seed_agreement=0.1)
     assert list(doubtful.problems_by_kind) == ["blocks", "counted", "seeds"]
     assert doubtful.as_dict()["counted_gap"] == pytest.approx(0.9)
-    # transitions spread over next codes: stochastic dynamics unless the step before helps
-    stochastic = dataclasses.replace(scored, determinism=0.7, history_gain=-0.01)
-    assert stochastic.problems == []
-    merged = dataclasses.replace(stochastic, history_gain=0.08)
+    # transitions spread over next codes: merged states if the step before helps them ...
+    spread = dataclasses.replace(scored, determinism=0.7, history_gain=-0.01)
+    merged = dataclasses.replace(spread, history_gain=0.08)
     assert list(merged.problems_by_kind) == ["markov"]
     assert "not Markov" in merged.problems[0] and "8.0% more" in merged.problems[0]
+    # ... else codes that change at random, where AC-State's deterministic dynamics hold
+    assert list(spread.problems_by_kind) == ["random"]
+    assert "may be the env's own" in spread.problems[0]  # stochastic dynamics: not told apart
+    unclear = dataclasses.replace(spread, two_step_excess=0.015, two_step_error=0.01)
+    assert unclear.problems == spread.problems  # within two standard errors
+    random_codes = dataclasses.replace(unclear, two_step_error=0.005)
+    assert "the codes change at random" in random_codes.problems[0]
+    assert "1.5% more" in random_codes.problems[0] and "env's own" not in random_codes.problems[0]
+    assert dataclasses.replace(spread, determinism=0.96).problems == []
 
 
 def last_action_trajectory(steps: int = 3000, n_actions: int = 4, seed: int = 0) -> Trajectory:

@@ -35,7 +35,14 @@ from acstate_wrapper.code_consistency import (
     counted_inverse_loss,
 )
 from acstate_wrapper.data import eligible_steps
-from acstate_wrapper.markov_check import CodedSteps, check_steps, merges_states
+from acstate_wrapper.markov_check import (
+    DETERMINISM_THRESHOLD,
+    CodedSteps,
+    TwoStepExcess,
+    changes_at_random,
+    check_steps,
+    merges_states,
+)
 from acstate_wrapper.nn.model import ACStateModel
 from acstate_wrapper.training.objectives import ObjectiveSpec, encode_pair, per_token_nll
 from acstate_wrapper.training.pairs import PairSource
@@ -95,6 +102,13 @@ class TrainDiagnosis:
             block); with ``determinism`` below the Markov check's threshold, whether
             the spread comes from merged states
             (:func:`~acstate_wrapper.markov_check.merges_states`).
+        two_step_excess: how much more often the held-out codes two steps on are where
+            the training block's counted latent MDP predicts than it predicts, and
+            ``two_step_error`` its standard error
+            (:func:`~acstate_wrapper.markov_check.two_step_excess`); with ``determinism``
+            below the threshold and no merged states, whether codes change at random
+            (:func:`~acstate_wrapper.markov_check.changes_at_random`) rather than
+            follow stochastic dynamics.
     """
 
     short_horizon_loss: float | None
@@ -107,6 +121,8 @@ class TrainDiagnosis:
     seed_agreement: float | None = None
     determinism: float | None = None
     history_gain: float | None = None
+    two_step_excess: float | None = None
+    two_step_error: float | None = None
 
     @property
     def problems(self) -> list[str]:
@@ -116,10 +132,15 @@ class TrainDiagnosis:
     @property
     def problems_by_kind(self) -> dict[str, str]:
         """:attr:`problems` keyed by kind: ``"chance"``, ``"gate"``, ``"memorised"``,
-        ``"blocks"``, ``"counted"``, ``"markov"``, ``"seeds"``."""
+        ``"blocks"``, ``"counted"``, ``"markov"``, ``"random"``, ``"seeds"``."""
         loss, chance, gap = self.short_horizon_loss, self.chance_loss, self.counted_gap
         agreement, seeds, gate = self.block_agreement, self.seed_agreement, self.gate_weight
-        determinism, gain = self.determinism, self.history_gain
+        determinism, gain, excess = self.determinism, self.history_gain, self.two_step_excess
+        two_step = (
+            None
+            if excess is None
+            else TwoStepExcess(excess, self.two_step_error or 0.0, transitions=0)
+        )
         checks: list[tuple[str, bool, Callable[[], str]]] = [
             (
                 "chance",
@@ -183,6 +204,13 @@ class TrainDiagnosis:
                 ),
             ),
             (
+                "random",
+                determinism is not None
+                and determinism < DETERMINISM_THRESHOLD
+                and not merges_states(determinism, gain),
+                lambda: self._random_codes_text(two_step),
+            ),
+            (
                 "seeds",
                 seeds is not None and seeds < MIN_SEED_AGREEMENT,
                 lambda: (
@@ -193,6 +221,32 @@ class TrainDiagnosis:
             ),
         ]
         return {kind: message() for kind, failed, message in checks if failed}
+
+    def _random_codes_text(self, two_step: TwoStepExcess | None) -> str:
+        """The ``"random"`` problem: spread next codes that the step before does not
+        predict, with the two-step evidence where it is clear."""
+        spread = (
+            "the codes' latent MDP is not deterministic on the held-out block: "
+            f"{100 * (self.determinism or 0.0):.1f}% of its one-step transitions go to their "
+            "(code, action) pair's likeliest next code, and the step before predicts no "
+            "more of them"
+        )
+        fix = (
+            "the encoder is wrong on part of the frames, often under exogenous noise; "
+            "collect more samples"
+        )
+        if changes_at_random(self.determinism or 0.0, self.history_gain, two_step):
+            return (
+                f"{spread}; two steps on, the codes are where the counted latent MDP "
+                f"predicts {100 * (self.two_step_excess or 0.0):.1f}% more often than it "
+                "predicts (a frame coded wrongly, the next one right), which stochastic "
+                f"dynamics do not do: the codes change at random; {fix}"
+            )
+        return (
+            f"{spread}: AC-State assumes deterministic controllable dynamics, and there "
+            f"such spread means codes that change at random ({fix}); in an env whose "
+            "controllable dynamics are stochastic it may be the env's own"
+        )
 
     @property
     def counted_gap(self) -> float | None:
@@ -375,4 +429,6 @@ def diagnose(
         head_loss=head_loss if trains_inverse else None,
         determinism=None if markov.markov is None else markov.determinism,
         history_gain=markov.history_gain,
+        two_step_excess=None if markov.two_step is None else markov.two_step.excess,
+        two_step_error=None if markov.two_step is None else markov.two_step.standard_error,
     )
