@@ -101,7 +101,7 @@ class MarkovReport:
         min_count: the visits a pair needs to be counted (in the training codes, where
             given).
         history_gain: :func:`history_gain` against the training codes, or None (not
-            given them).
+            given them); ``history_gain_error`` its standard error.
         two_step: :func:`two_step_excess` against the training codes, or None.
         on_training: whether the pairs' likeliest next codes were counted on the
             training codes.
@@ -115,19 +115,28 @@ class MarkovReport:
     threshold: float = DETERMINISM_THRESHOLD
     min_count: int = 20
     history_gain: float | None = None
+    history_gain_error: float | None = None
     on_training: bool = False
     two_step: TwoStepExcess | None = None
 
     @property
     def merges_states(self) -> bool:
         """Whether the spread comes from merged states (see :func:`merges_states`)."""
-        return merges_states(self.determinism, self.history_gain, self.threshold)
+        return merges_states(
+            self.determinism, self.history_gain, self.threshold, self.history_gain_error
+        )
 
     @property
     def changes_at_random(self) -> bool:
         """Whether the spread comes from codes that change at random (see
         :func:`changes_at_random`)."""
-        return changes_at_random(self.determinism, self.history_gain, self.two_step, self.threshold)
+        return changes_at_random(
+            self.determinism,
+            self.history_gain,
+            self.two_step,
+            self.threshold,
+            self.history_gain_error,
+        )
 
     def message(self) -> str:
         """One paragraph for a report: the finding and, if not Markov, the fix."""
@@ -209,9 +218,10 @@ class MarkovReport:
         )
 
     def _gain_text(self) -> str:
+        error = "" if self.history_gain_error is None else f" ± {100 * self.history_gain_error:.1f}"
         return (
-            f"{100 * (self.history_gain or 0.0):+.1f}% of held-out transitions, threshold "
-            f"{100 * MIN_HISTORY_GAIN:.0f}%"
+            f"{100 * (self.history_gain or 0.0):+.1f}{error}% of held-out transitions, "
+            f"threshold {100 * MIN_HISTORY_GAIN:.0f}% and two standard errors"
         )
 
 
@@ -297,6 +307,16 @@ def history_gain(
         >>> round(history_gain(steps, steps, n_actions=1), 2)
         0.25
     """
+    differences = _history_differences(fitted, held_out, n_actions, prior)
+    return None if differences is None else float(np.mean(differences))
+
+
+def _history_differences(
+    fitted: CodedSteps, held_out: CodedSteps, n_actions: int, prior: float
+) -> np.ndarray | None:
+    """Per held-out transition with a counted step before: 1 where only the step before
+    predicts its next code, -1 where only the pair alone does, else 0
+    (:func:`history_gain` is their mean)."""
     held_before = held_out.previous >= 0
     if not held_before.any():
         return None
@@ -335,7 +355,7 @@ def history_gain(
     with_before = lookup(contexts, best_next, query_context, -1)
     with_before = np.where(with_before >= 0, with_before, alone)
     truth = held_later[held_before]
-    return float(np.mean((with_before == truth).astype(float) - (alone == truth)))
+    return (with_before == truth).astype(float) - (alone == truth)
 
 
 @dataclass(frozen=True)
@@ -412,12 +432,16 @@ def two_step_excess(
     if not kept.any():
         return None
     difference = hits[kept] - predicted[kept]
-    spread = float(difference.std(ddof=1)) if kept.sum() > 1 else 0.0
     return TwoStepExcess(
         excess=float(difference.mean()),
-        standard_error=spread / math.sqrt(int(kept.sum())),
+        standard_error=_standard_error(difference),
         transitions=int(kept.sum()),
     )
+
+
+def _standard_error(values: np.ndarray) -> float:
+    """The standard error of the mean of ``values`` (0 for fewer than two)."""
+    return float(values.std(ddof=1)) / math.sqrt(len(values)) if len(values) > 1 else 0.0
 
 
 def markov_check(
@@ -464,13 +488,21 @@ def markov_check(
 
 
 def merges_states(
-    determinism: float, gain: float | None, threshold: float = DETERMINISM_THRESHOLD
+    determinism: float,
+    gain: float | None,
+    threshold: float = DETERMINISM_THRESHOLD,
+    gain_error: float | None = None,
 ) -> bool:
     """Whether spread transitions (``determinism`` below ``threshold``) come from merged
     states: the step before predicts them better (a :func:`history_gain` of at least
-    :data:`MIN_HISTORY_GAIN`; None: not measured). Stochastic dynamics and codes that
-    change at random gain nothing from it."""
-    return determinism < threshold and gain is not None and gain >= MIN_HISTORY_GAIN
+    :data:`MIN_HISTORY_GAIN` and, where its standard error ``gain_error`` is given, two
+    of them; None: not measured). Stochastic dynamics and codes that change at random
+    gain nothing from it. The error matters on short runs: a 10-state line pretrained on
+    1,500 steps gained +1.0% from 3 of 295 held-out transitions (standard error 0.76%)
+    while its codes split states and merged none (``benchmarks/results/NOTES.md``,
+    session 31)."""
+    least = max(MIN_HISTORY_GAIN, 2.0 * (gain_error or 0.0))
+    return determinism < threshold and gain is not None and gain >= least
 
 
 def changes_at_random(
@@ -478,6 +510,7 @@ def changes_at_random(
     gain: float | None,
     two_step: TwoStepExcess | None,
     threshold: float = DETERMINISM_THRESHOLD,
+    gain_error: float | None = None,
 ) -> bool:
     """Whether spread transitions (``determinism`` below ``threshold``), not from merged
     states, come from codes that change at random: two steps on, the held-out codes are
@@ -485,7 +518,7 @@ def changes_at_random(
     (:attr:`TwoStepExcess.codes_change_at_random`). Stochastic dynamics do not do that."""
     return (
         determinism < threshold
-        and not merges_states(determinism, gain, threshold)
+        and not merges_states(determinism, gain, threshold, gain_error)
         and two_step is not None
         and two_step.codes_change_at_random
     )
@@ -548,7 +581,12 @@ def check_steps(
             )
         )
     split.sort(key=lambda p: (p.top_share - 1.0) * p.count)  # the most transitions missed
-    gain = None if fitted is None else history_gain(fitted, held_out, n_actions)
+    differences = (
+        None if fitted is None else _history_differences(fitted, held_out, n_actions, HISTORY_PRIOR)
+    )
+    gain, gain_error = None, None
+    if differences is not None:
+        gain, gain_error = float(differences.mean()), _standard_error(differences)
     two_step = None if fitted is None else two_step_excess(fitted, held_out, n_actions)
     return MarkovReport(
         determinism=determinism,
@@ -559,6 +597,7 @@ def check_steps(
         threshold=threshold,
         min_count=min_count,
         history_gain=gain,
+        history_gain_error=gain_error,
         on_training=fitted is not None,
         two_step=two_step,
     )

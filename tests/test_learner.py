@@ -435,6 +435,12 @@ def test_diagnosis_problems_from_hand_values():
     merged = dataclasses.replace(spread, history_gain=0.08)
     assert list(merged.problems_by_kind) == ["markov"]
     assert "not Markov" in merged.problems[0] and "8.0% more" in merged.problems[0]
+    # a gain within two standard errors of nothing is not evidence of merged states
+    noisy_gain = dataclasses.replace(spread, history_gain=0.012, history_gain_error=0.008)
+    assert list(noisy_gain.problems_by_kind) == ["random"]
+    assert list(dataclasses.replace(noisy_gain, history_gain_error=0.004).problems_by_kind) == [
+        "markov"
+    ]
     # ... else codes that change at random, where AC-State's deterministic dynamics hold
     assert list(spread.problems_by_kind) == ["random"]
     assert "may be the env's own" in spread.problems[0]  # stochastic dynamics: not told apart

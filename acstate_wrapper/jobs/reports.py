@@ -273,7 +273,7 @@ def diagnosis_figures(diagnosis: dict[str, Any]) -> str:
             + ("" if head is None else f", of the inverse head {head:.3f}")
         )
     if diagnosis.get("determinism") is not None:
-        gain = diagnosis.get("history_gain")
+        gain, excess = diagnosis.get("history_gain"), diagnosis.get("two_step_excess")
         figures.append(
             "held-out block's one-step transitions to their (code, action) pair's likeliest "
             f"next code {100 * diagnosis['determinism']:.1f}%"
@@ -281,6 +281,11 @@ def diagnosis_figures(diagnosis: dict[str, Any]) -> str:
                 ""
                 if gain is None
                 else f", more of them predicted from the step before {100 * gain:+.1f}%"
+            )
+            + (
+                ""
+                if excess is None
+                else f", two steps on beyond the counted latent MDP {100 * excess:+.1f}%"
             )
         )
     if diagnosis.get("seed_agreement") is not None:

@@ -101,7 +101,8 @@ class TrainDiagnosis:
             (:func:`~acstate_wrapper.markov_check.history_gain`, counted on the training
             block); with ``determinism`` below the Markov check's threshold, whether
             the spread comes from merged states
-            (:func:`~acstate_wrapper.markov_check.merges_states`).
+            (:func:`~acstate_wrapper.markov_check.merges_states`); ``history_gain_error``
+            its standard error.
         two_step_excess: how much more often the held-out codes two steps on are where
             the training block's counted latent MDP predicts than it predicts, and
             ``two_step_error`` its standard error
@@ -121,6 +122,7 @@ class TrainDiagnosis:
     seed_agreement: float | None = None
     determinism: float | None = None
     history_gain: float | None = None
+    history_gain_error: float | None = None
     two_step_excess: float | None = None
     two_step_error: float | None = None
 
@@ -193,7 +195,8 @@ class TrainDiagnosis:
             ),
             (
                 "markov",
-                determinism is not None and merges_states(determinism, gain),
+                determinism is not None
+                and merges_states(determinism, gain, gain_error=self.history_gain_error),
                 lambda: (
                     "the codes' latent MDP is not Markov on the held-out block: "
                     f"{100 * determinism:.1f}% of its one-step transitions go to their "
@@ -207,7 +210,7 @@ class TrainDiagnosis:
                 "random",
                 determinism is not None
                 and determinism < DETERMINISM_THRESHOLD
-                and not merges_states(determinism, gain),
+                and not merges_states(determinism, gain, gain_error=self.history_gain_error),
                 lambda: self._random_codes_text(two_step),
             ),
             (
@@ -229,13 +232,18 @@ class TrainDiagnosis:
             "the codes' latent MDP is not deterministic on the held-out block: "
             f"{100 * (self.determinism or 0.0):.1f}% of its one-step transitions go to their "
             "(code, action) pair's likeliest next code, and the step before predicts no "
-            "more of them"
+            "more of them beyond chance"
         )
         fix = (
             "the encoder is wrong on part of the frames, often under exogenous noise; "
             "collect more samples"
         )
-        if changes_at_random(self.determinism or 0.0, self.history_gain, two_step):
+        if changes_at_random(
+            self.determinism or 0.0,
+            self.history_gain,
+            two_step,
+            gain_error=self.history_gain_error,
+        ):
             return (
                 f"{spread}; two steps on, the codes are where the counted latent MDP "
                 f"predicts {100 * (self.two_step_excess or 0.0):.1f}% more often than it "
@@ -429,6 +437,7 @@ def diagnose(
         head_loss=head_loss if trains_inverse else None,
         determinism=None if markov.markov is None else markov.determinism,
         history_gain=markov.history_gain,
+        history_gain_error=markov.history_gain_error,
         two_step_excess=None if markov.two_step is None else markov.two_step.excess,
         two_step_error=None if markov.two_step is None else markov.two_step.standard_error,
     )
