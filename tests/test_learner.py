@@ -23,6 +23,7 @@ from acstate_wrapper.checkpoint import (
 from acstate_wrapper.data import Trajectory, collect_random, sample_pairs, segment_horizon
 from acstate_wrapper.jobs.discover import discover, score
 from acstate_wrapper.jobs.reports import encoder_lines, warm_up_lines
+from acstate_wrapper.markov_check import TwoStepExcess
 from acstate_wrapper.metrics import evaluate_codes
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.nn.encoders import (
@@ -444,9 +445,9 @@ def test_diagnosis_problems_from_hand_values():
     # ... else codes that change at random, where AC-State's deterministic dynamics hold
     assert list(spread.problems_by_kind) == ["random"]
     assert "may be the env's own" in spread.problems[0]  # stochastic dynamics: not told apart
-    unclear = dataclasses.replace(spread, two_step_excess=0.015, two_step_error=0.01)
+    unclear = dataclasses.replace(spread, two_step=TwoStepExcess(0.015, 0.01, 1000))
     assert unclear.problems == spread.problems  # within two standard errors
-    random_codes = dataclasses.replace(unclear, two_step_error=0.005)
+    random_codes = dataclasses.replace(unclear, two_step=TwoStepExcess(0.015, 0.005, 1000))
     assert "the codes change at random" in random_codes.problems[0]
     assert "1.5% more" in random_codes.problems[0] and "env's own" not in random_codes.problems[0]
     assert dataclasses.replace(spread, determinism=0.96).problems == []

@@ -273,7 +273,7 @@ def diagnosis_figures(diagnosis: dict[str, Any]) -> str:
             + ("" if head is None else f", of the inverse head {head:.3f}")
         )
     if diagnosis.get("determinism") is not None:
-        gain, excess = diagnosis.get("history_gain"), diagnosis.get("two_step_excess")
+        gain, two_step = diagnosis.get("history_gain"), diagnosis.get("two_step")
         figures.append(
             "held-out block's one-step transitions to their (code, action) pair's likeliest "
             f"next code {100 * diagnosis['determinism']:.1f}%"
@@ -284,8 +284,9 @@ def diagnosis_figures(diagnosis: dict[str, Any]) -> str:
             )
             + (
                 ""
-                if excess is None
-                else f", two steps on beyond the counted latent MDP {100 * excess:+.1f}%"
+                if two_step is None
+                else ", two steps on beyond the counted latent MDP "
+                f"{100 * two_step['excess']:+.1f}%"
             )
         )
     if diagnosis.get("seed_agreement") is not None:

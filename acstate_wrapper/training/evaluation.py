@@ -39,7 +39,6 @@ from acstate_wrapper.markov_check import (
     DETERMINISM_THRESHOLD,
     CodedSteps,
     TwoStepExcess,
-    changes_at_random,
     check_steps,
     merges_states,
 )
@@ -103,13 +102,12 @@ class TrainDiagnosis:
             the spread comes from merged states
             (:func:`~acstate_wrapper.markov_check.merges_states`); ``history_gain_error``
             its standard error.
-        two_step_excess: how much more often the held-out codes two steps on are where
-            the training block's counted latent MDP predicts than it predicts, and
-            ``two_step_error`` its standard error
-            (:func:`~acstate_wrapper.markov_check.two_step_excess`); with ``determinism``
-            below the threshold and no merged states, whether codes change at random
-            (:func:`~acstate_wrapper.markov_check.changes_at_random`) rather than
-            follow stochastic dynamics.
+        two_step: how much more often the held-out codes two steps on are where the
+            training block's counted latent MDP predicts than it predicts, with its
+            standard error (:func:`~acstate_wrapper.markov_check.two_step_excess`); with
+            ``determinism`` below the threshold and no merged states, whether codes change
+            at random (:func:`~acstate_wrapper.markov_check.changes_at_random`) rather
+            than follow stochastic dynamics.
     """
 
     short_horizon_loss: float | None
@@ -123,8 +121,7 @@ class TrainDiagnosis:
     determinism: float | None = None
     history_gain: float | None = None
     history_gain_error: float | None = None
-    two_step_excess: float | None = None
-    two_step_error: float | None = None
+    two_step: TwoStepExcess | None = None
 
     @property
     def problems(self) -> list[str]:
@@ -137,12 +134,7 @@ class TrainDiagnosis:
         ``"blocks"``, ``"counted"``, ``"markov"``, ``"random"``, ``"seeds"``."""
         loss, chance, gap = self.short_horizon_loss, self.chance_loss, self.counted_gap
         agreement, seeds, gate = self.block_agreement, self.seed_agreement, self.gate_weight
-        determinism, gain, excess = self.determinism, self.history_gain, self.two_step_excess
-        two_step = (
-            None
-            if excess is None
-            else TwoStepExcess(excess, self.two_step_error or 0.0, transitions=0)
-        )
+        determinism, gain = self.determinism, self.history_gain
         checks: list[tuple[str, bool, Callable[[], str]]] = [
             (
                 "chance",
@@ -211,7 +203,7 @@ class TrainDiagnosis:
                 determinism is not None
                 and determinism < DETERMINISM_THRESHOLD
                 and not merges_states(determinism, gain, gain_error=self.history_gain_error),
-                lambda: self._random_codes_text(two_step),
+                lambda: self._random_codes_text(),
             ),
             (
                 "seeds",
@@ -225,7 +217,7 @@ class TrainDiagnosis:
         ]
         return {kind: message() for kind, failed, message in checks if failed}
 
-    def _random_codes_text(self, two_step: TwoStepExcess | None) -> str:
+    def _random_codes_text(self) -> str:
         """The ``"random"`` problem: spread next codes that the step before does not
         predict, with the two-step evidence where it is clear."""
         spread = (
@@ -238,15 +230,11 @@ class TrainDiagnosis:
             "the encoder is wrong on part of the frames, often under exogenous noise; "
             "collect more samples"
         )
-        if changes_at_random(
-            self.determinism or 0.0,
-            self.history_gain,
-            two_step,
-            gain_error=self.history_gain_error,
-        ):
+        step = self.two_step  # the spread is not from merged states here
+        if step is not None and step.codes_change_at_random:
             return (
                 f"{spread}; two steps on, the codes are where the counted latent MDP "
-                f"predicts {100 * (self.two_step_excess or 0.0):.1f}% more often than it "
+                f"predicts {100 * step.excess:.1f}% more often than it "
                 "predicts (a frame coded wrongly, the next one right), which stochastic "
                 f"dynamics do not do: the codes change at random; {fix}"
             )
@@ -438,6 +426,5 @@ def diagnose(
         determinism=None if markov.markov is None else markov.determinism,
         history_gain=markov.history_gain,
         history_gain_error=markov.history_gain_error,
-        two_step_excess=None if markov.two_step is None else markov.two_step.excess,
-        two_step_error=None if markov.two_step is None else markov.two_step.standard_error,
+        two_step=markov.two_step,
     )
