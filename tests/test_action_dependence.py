@@ -12,6 +12,7 @@ from acstate_wrapper.checkpoint import load_model, save_model
 from acstate_wrapper.data import Trajectory
 from acstate_wrapper.jobs.discover import inputs_record
 from acstate_wrapper.jobs.reports import inputs_lines
+from acstate_wrapper.metrics import code_to_endo, endo_state_accuracy
 from acstate_wrapper.training.action_dependence import (
     MIN_INPUT_WEIGHT,
     ActionDependence,
@@ -109,6 +110,44 @@ def test_training_weighs_the_inputs_and_checkpoints_keep_the_weights(
     assert np.array_equal(
         reloaded.encode(part.observations), result.model.encode(part.observations)
     )
+
+
+def scalar_line_beside_random_walks(steps: int, seed: int = 0) -> Trajectory:
+    """A 10-cell line (actions left, right, stay) read as one number beside four
+    exogenous AR(1) walks of about unit scale: a vector Ex-BMDP."""
+    rng = np.random.default_rng(seed)
+    actions = rng.integers(3, size=steps)
+    states = np.zeros(steps + 1, np.int64)
+    states[0] = 5
+    exo = np.zeros((steps + 1, 4))
+    exo[0] = rng.standard_normal(4)
+    for t in range(steps):
+        states[t + 1] = np.clip(states[t] + actions[t] - 1, 0, 9)
+        exo[t + 1] = 0.95 * exo[t] + 0.3 * rng.standard_normal(4)
+    x = np.concatenate([states[:, None] / 10.0, exo], axis=1).astype(np.float32)
+    return Trajectory(x, actions, 3, np.ones(steps, bool), np.arange(steps, 0, -1), states)
+
+
+def test_the_default_weighs_a_vectors_inputs_before_the_first_step() -> None:
+    """``weigh_inputs="auto"``: a vector's elements are features of their own, so it is
+    weighed from the start (an image waits for a narrow restart); on a line read as
+    one number beside exogenous walks that decides whether the codes follow the line."""
+    config = TrainConfig(steps=60, batch_size=32, max_k=4, eval_every=20, num_threads=1)
+    assert Trainer(agent_and_noise(), config).action_dependence is not None
+    image = np.random.default_rng(0).random((401, 16, 16, 3), dtype=np.float32)
+    steps = np.arange(400, 0, -1)
+    frames = Trajectory(image, steps % 2, 2, steps > 0, steps)
+    assert Trainer(frames, config).action_dependence is None
+    line = scalar_line_beside_random_walks(4000)
+    train_part, held_out = line.split(0.25, 1)
+    found = {}
+    for weigh in ("auto", "restart"):
+        config = TrainConfig(steps=1500, num_threads=1, weigh_inputs=weigh)
+        codes = train(train_part, config, progress=False).model.encode(held_out.observations)
+        mapping = code_to_endo(codes, held_out.endo_states)
+        found[weigh] = endo_state_accuracy(mapping, codes, held_out.endo_states), len(set(codes))
+    assert found["auto"][0] >= 0.99, found  # measured: 100% on 12 codes for 10 cells
+    assert found["auto"][1] < found["restart"][1], found  # unweighted: 99.0% on 21
 
 
 def test_weigh_inputs_names_its_choices() -> None:

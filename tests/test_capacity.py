@@ -45,11 +45,14 @@ def noisy_line(n_states: int, steps: int, seed: int = 0) -> Trajectory:
 
 
 def line_config(n_codes: int, merge_codes: bool = True, steps: int = 500) -> TrainConfig:
+    """The noise read at full weight (inputs weighed only at a narrow restart), so that
+    k-means splits each state by it and the merge test has splits to join."""
     return TrainConfig(
         steps=steps,
         max_k=4,
         batch_size=128,
         merge_codes=merge_codes,
+        weigh_inputs="restart",
         bottleneck=BottleneckConfig(n_codes=n_codes),
     )
 

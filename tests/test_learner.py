@@ -469,9 +469,10 @@ def test_a_warm_up_at_chance_restarts_narrow():
     chance before the codebook starts, and the step budget counts again from the
     restart."""
     trajectory = last_action_trajectory()
-    config = TrainConfig(
-        steps=200, batch_size=64, max_k=40, warmup_k=40, eval_every=10, num_threads=1
-    )
+    config = TrainConfig(steps=200, batch_size=64, max_k=40, warmup_k=40, eval_every=10)
+    # one thread, and the inputs weighed at the restart only (the default weighs a
+    # vector's inputs from the start)
+    config = dataclasses.replace(config, num_threads=1, weigh_inputs="restart")
     with pytest.warns(DiscoveryWarning, match="hardly better than chance"):
         result = train(trajectory, config, progress=False)
     assert config.quantize_after * config.steps < (result.restarted_at or 0)

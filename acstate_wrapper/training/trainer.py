@@ -70,8 +70,28 @@ __all__ = [
 ]
 
 
-WEIGH_INPUTS = ("never", "restart", "always")
+WEIGH_INPUTS = ("auto", "never", "restart", "always")
 """When ``TrainConfig.weigh_inputs`` weighs the encoder's inputs by their action dependence."""
+
+
+def weighs_before_training(weigh_inputs: str, obs_shape: tuple[int, ...]) -> bool:
+    """Whether ``weigh_inputs`` weighs the inputs of ``obs_shape`` before the first step:
+    ``"always"``, or ``"auto"`` for a vector observation. A vector's elements are
+    features of their own, so one the action never moves is exogenous as a whole; an
+    image's agent moves across pixels, and a pixel's F follows how often the agent is
+    there, so weights from the start split rarely seen cells (FrozenLakeOverlay, 16 codes
+    for 11 states, session 16), and images wait for a warm-up at chance. Vector
+    Ex-BMDPs with exogenous AR(1) dimensions (a 10-state line read as one number beside
+    4 or 20 of them, 5,000 samples, seed 0): unweighted 96.40% and 79.97% held out on 53
+    and 92 codes; weighted from the start 100.00% on 10 codes each
+    (``benchmarks/results/NOTES.md``, session 31).
+
+    Example:
+        >>> weighs_before_training("auto", (11,)), weighs_before_training("auto", (48, 48, 3))
+        (True, False)
+    """
+    return weigh_inputs == "always" or (weigh_inputs == "auto" and len(obs_shape) == 1)
+
 
 RecordCallback = Callable[[dict[str, float]], None]
 """Called with each validation record (``step``, the losses, ``codes_used``,
@@ -113,17 +133,19 @@ class TrainConfig:
             out reading what the agent drives rather than the exogenous noise:
             ``"restart"`` when the warm-up restarts narrow (``narrow_restart``: the
             unweighted warm-up found nothing), ``"always"`` before the first step,
-            ``"never"``. Measured on seed 0 before the first step
+            ``"never"``; ``"auto"`` (the default): before the first step for vector
+            observations, at the narrow restart for the others
+            (:func:`weighs_before_training`). Measured on seed 0 before the first step
             (``benchmarks/results/NOTES.md``): NineMaze, ResetMaze and the arm as before
             or better, but FrozenLakeOverlay split its states further (16 codes for 11,
-            against 12), so the weights wait for a warm-up at chance.
+            against 12), so the weights of images wait for a warm-up at chance.
         narrow_restart: when the warm-up ends with a held-out loss still at chance (the
             self-diagnosis' threshold), restart it once, narrow: from the initial
             weights, on one-step pairs only and without bottleneck noise, where a small
             agent under large moving distractors, or the right tile among many, gives
             the strongest gradient, and with the inputs weighed by their action
-            dependence (``weigh_inputs="restart"``). The codebook starts once that loss
-            has left chance and stopped falling; then training goes on as usual. The
+            dependence (``weigh_inputs="auto"`` or ``"restart"``). The codebook starts
+            once that loss has left chance and stopped falling; then training goes on as usual. The
             warm-up's fractions and ``steps`` count again from the restart, so a run can
             take up to ``warmup_limit`` x ``steps`` more steps.
         short_k_fraction: once quantizing, the fraction of each batch still drawn with
@@ -188,7 +210,7 @@ class TrainConfig:
     warmup_patience: int = 3
     warmup_tolerance: float = 0.01
     warmup_k: int = 4
-    weigh_inputs: str = "restart"
+    weigh_inputs: str = "auto"
     narrow_restart: bool = True
     short_k_fraction: float = 0.5
     settle: float = 0.05
@@ -456,7 +478,7 @@ class Trainer:
             model.encoder.fit_statistics(
                 self.train_pairs.spread_sample(), self.train_pairs.prepared
             )
-            if config.weigh_inputs == "always":
+            if weighs_before_training(config.weigh_inputs, trajectory.obs_shape):
                 self._weigh_inputs()
         self.n_eval = min(2048, max(256, len(eligible_steps(val_part))))
         self.narrow = False  # warming up on one-step pairs without the bottleneck's noise
@@ -689,7 +711,8 @@ class Trainer:
         if may_restart and self._warm_up_at_chance():
             self.restarted_at = step
             self._reinitialise()
-            if config.weigh_inputs == "restart":  # the stronger prior, now it is needed
+            weighs = config.weigh_inputs in ("restart", "auto")
+            if weighs and self.action_dependence is None:  # the stronger prior, now needed
                 self._weigh_inputs()
             self._set_narrow(True)
             return
