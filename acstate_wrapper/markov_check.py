@@ -370,7 +370,19 @@ class TwoStepExcess:
     @property
     def codes_change_at_random(self) -> bool:
         """Whether the excess is large and clear (see :data:`MIN_TWO_STEP_EXCESS`)."""
-        return self.excess >= max(MIN_TWO_STEP_EXCESS, 2.0 * self.standard_error)
+        return clearly_above(self.excess, self.standard_error, MIN_TWO_STEP_EXCESS)
+
+
+def clearly_above(value: float, error: float | None, least: float) -> bool:
+    """Whether a measured share ``value`` reaches ``least`` and two standard errors
+    (``error``; None: not measured, only ``least`` counts): the bar of both the history
+    gain and the two-step excess.
+
+    Example:
+        >>> clearly_above(0.012, 0.008, 0.01), clearly_above(0.012, 0.004, 0.01)
+        (False, True)
+    """
+    return value >= max(least, 2.0 * (error or 0.0))
 
 
 def two_step_excess(
@@ -501,8 +513,11 @@ def merges_states(
     1,500 steps gained +1.0% from 3 of 295 held-out transitions (standard error 0.76%)
     while its codes split states and merged none (``benchmarks/results/NOTES.md``,
     session 31)."""
-    least = max(MIN_HISTORY_GAIN, 2.0 * (gain_error or 0.0))
-    return determinism < threshold and gain is not None and gain >= least
+    return (
+        determinism < threshold
+        and gain is not None
+        and clearly_above(gain, gain_error, MIN_HISTORY_GAIN)
+    )
 
 
 def changes_at_random(

@@ -175,17 +175,25 @@ def test_bench_seeds_reports_mean_std_and_worst(tmp_path, monkeypatch):
 
 
 # ------------------------------------------------------------ continuous actions
+def assert_refused_before_any_work(env, env_id, fix, explore_fix, tmp_path):
+    """Collecting, discovery, exploration and the CLI each refuse ``env`` (made from
+    ``env_id``) with a ``TypeError`` that names ``fix``."""
+    with pytest.raises(TypeError, match=fix):
+        collect_random(env, 10, seed=0, progress=False)
+    with pytest.raises(TypeError, match=fix):
+        discover(env_id, samples=50, eval_samples=10, progress=False)
+    with pytest.raises(TypeError, match=explore_fix):
+        explore(env, progress=False)
+    with pytest.raises(SystemExit, match=f"acstate discover: .*{fix}"):
+        main(["discover", env_id, "--samples", "50", "--quiet", "--out", str(tmp_path)])
+
+
 def test_a_continuous_action_space_fails_early_naming_the_wrapper(tmp_path):
     pendulum = gym.make("Pendulum-v1")
     fix = r"Discrete action space.*got Box\(-2.0, 2.0.*DiscretizeAction\(env, bins=5\)"
-    with pytest.raises(TypeError, match=fix):
-        collect_random(pendulum, 10, seed=0, progress=False)
-    with pytest.raises(TypeError, match=fix):
-        discover("Pendulum-v1", samples=50, eval_samples=10, progress=False)
-    with pytest.raises(TypeError, match="exploration needs a Discrete"):
-        explore(pendulum, progress=False)
-    with pytest.raises(SystemExit, match=r"acstate discover: .*DiscretizeAction"):
-        main(["discover", "Pendulum-v1", "--samples", "50", "--quiet", "--out", str(tmp_path)])
+    assert_refused_before_any_work(
+        pendulum, "Pendulum-v1", fix, "exploration needs a Discrete", tmp_path
+    )
     wrapped = gym.wrappers.DiscretizeAction(pendulum, bins=5)  # the fix works
     assert collect_random(wrapped, 10, seed=0, progress=False).n_actions == 5
     with pytest.raises(ValueError, match="starting at 0"):
@@ -205,12 +213,9 @@ def test_observations_that_are_not_a_box_are_refused_before_collecting_or_traini
     scalars and fail deep inside training; every rollout and training names a fix."""
     frozen = gym.make("FrozenLake-v1")  # Discrete(16) observations
     fix = r"encodes Box observations, got Discrete\(16\); one-hot them first"
-    with pytest.raises(TypeError, match=fix):
-        collect_random(frozen, 10, seed=0, progress=False)
-    with pytest.raises(TypeError, match=fix):
-        discover("FrozenLake-v1", samples=50, eval_samples=10, progress=False)
-    with pytest.raises(TypeError, match="exploration encodes Box observations"):
-        explore(frozen, progress=False)
+    assert_refused_before_any_work(
+        frozen, "FrozenLake-v1", fix, "exploration encodes Box observations", tmp_path
+    )
     with pytest.raises(SystemExit, match=r"acstate discover: .*FlattenObservation"):
         main(["discover", "Blackjack-v1", "--samples", "50", "--quiet", "--out", str(tmp_path)])
     flat = gym.wrappers.FlattenObservation(frozen)  # the fix works
