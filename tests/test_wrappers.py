@@ -327,6 +327,72 @@ def test_gymnasium_vector_wrapper(checkpoint):
     assert one_hot.reset(seed=0)[0].shape == (2, 16)
 
 
+def test_vector_wrappers_pretrain_as_the_single_wrapper_does_on_one_sub_env(tmp_path):
+    """Every vector wrapper pretrains on a copy of one sub-env, so the same seed and
+    settings give the encoder ``ACStateObservation`` trains on one env, whether the
+    sub-envs live in this process or in workers (then rebuilt from their spec, without
+    the ``Monitor`` SB3 adds, and without a warning for it)."""
+    settings = {"pretrain_steps": 300, "train_config": TINY, "seed": 3, "progress": False}
+    single = ACStateObservation(make(), save_dir=tmp_path / "single", **settings)
+
+    def assert_same_encoder(wrapper) -> None:
+        for name, tensor in single.model.state_dict().items():
+            assert torch.equal(tensor, wrapper.model.state_dict()[name]), name
+
+    sync = ACStateVectorObservation(
+        gym.make_vec(MAZE, 2, **MAZE_KWARGS), save_dir=tmp_path / "sync", **settings
+    )
+    assert_same_encoder(sync)
+    assert sync.reset(seed=0)[0].shape == (2,)
+    assert sync._saved_kwargs == {  # what it records: the folder, not the pretraining
+        "checkpoint": str(tmp_path / "sync"),
+        "one_hot": False,
+        "device": "cpu",
+    }
+    workers = gym.make_vec(MAZE, 2, vectorization_mode="async", **MAZE_KWARGS)
+    try:
+        assert_same_encoder(
+            ACStateVectorObservation(workers, save_dir=tmp_path / "async", **settings)
+        )
+    finally:
+        workers.close()
+    dummy = VecACStateObservation(
+        make_vec_env(MAZE, 2, env_kwargs=MAZE_KWARGS), save_dir=tmp_path / "dummy", **settings
+    )
+    assert_same_encoder(dummy)
+    assert dummy.reset().shape == (2,)
+    # a spawned worker imports exo_envs itself, through gym.make's "module:id" form
+    subproc = make_vec_env(f"exo_envs:{MAZE}", 2, env_kwargs=MAZE_KWARGS, vec_env_cls=_subproc)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            wrapped = VecACStateObservation(subproc, save_dir=tmp_path / "subproc", **settings)
+        assert not [w for w in caught if "without the wrappers" in str(w.message)]
+        assert_same_encoder(wrapped)
+    finally:
+        subproc.close()
+
+
+def test_vector_pretraining_that_cannot_make_a_sub_env_fails_before_training(tmp_path):
+    from stable_baselines3.common.vec_env import VecFrameStack
+
+    from exo_envs.maze.env import NineMazeEnv
+
+    settings = {"pretrain_steps": 300, "train_config": TINY, "progress": False}
+    unregistered = gym.vector.AsyncVectorEnv([lambda: NineMazeEnv(obs_type="grid")] * 2)
+    try:
+        with pytest.raises(ValueError, match=r"no spec.*ACStateObservation\(env, pretrain_steps"):
+            ACStateVectorObservation(unregistered, save_dir=tmp_path / "a", **settings)
+    finally:
+        unregistered.close()
+    stacked = VecFrameStack(make_vec_env(MAZE, 2, env_kwargs=MAZE_KWARGS), n_stack=2)
+    with pytest.raises(ValueError, match=r"per-env spaces.*checkpoint=FOLDER"):
+        VecACStateObservation(stacked, save_dir=tmp_path / "b", **settings)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    with pytest.raises(ValueError, match="exactly one of checkpoint="):
+        ACStateVectorObservation(gym.make_vec(MAZE, 2, **MAZE_KWARGS))
+
+
 # ---------------------------------------------------------------- SB3 agents
 def test_ppo_and_dqn_learn_on_wrapped_envs(checkpoint):
     PPO(

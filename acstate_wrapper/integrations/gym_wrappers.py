@@ -17,7 +17,7 @@ Example:
 
 from __future__ import annotations
 
-import os
+from contextlib import nullcontext
 from typing import Any
 
 import gymnasium as gym
@@ -26,14 +26,12 @@ from gymnasium.vector import VectorEnv, VectorObservationWrapper
 
 from acstate_wrapper.integrations.encoder_source import (
     PathLike,
-    check_observation_space,
     code_space,
     encode_batch,
     load_frozen,
 )
-from acstate_wrapper.integrations.pretraining import discard_temporary, pretrain_encoder
+from acstate_wrapper.integrations.pretraining import sub_env_to_pretrain_on, wrapped_encoder
 from acstate_wrapper.nn.code_memo import CodeMemo
-from acstate_wrapper.nn.device import resolve_device
 from acstate_wrapper.training.trainer import TrainConfig
 
 __all__ = ["ACStateObservation", "ACStateVectorObservation"]
@@ -97,31 +95,22 @@ class ACStateObservation(
         progress: bool = True,
         device: str = "cpu",
     ) -> None:
-        resolve_device(device)  # an unknown or absent device fails before pretraining
-        if (checkpoint is None) == (pretrain_steps is None):
-            raise ValueError(
-                "ACStateObservation needs exactly one of checkpoint= (a saved encoder folder) "
-                f"or pretrain_steps= (train one on wrap), got checkpoint={checkpoint!r}, "
-                f"pretrain_steps={pretrain_steps!r}"
-            )
-        if pretrain_steps is not None:
-            checkpoint = pretrain_encoder(
-                env, pretrain_steps, train_config, seed=seed, save_dir=save_dir, progress=progress
-            )
-        checkpoint = os.fspath(checkpoint)
+        checkpoint, self.model = wrapped_encoder(
+            "ACStateObservation",
+            lambda: nullcontext(env),
+            env.observation_space,
+            checkpoint,
+            device,
+            pretrain_steps,
+            train_config,
+            seed,
+            save_dir,
+            progress,
+        )
         gym.utils.RecordConstructorArgs.__init__(
             self, checkpoint=checkpoint, one_hot=one_hot, device=device
         )
         gym.ObservationWrapper.__init__(self, env)
-        try:
-            self.model = load_frozen(checkpoint, device)
-            check_observation_space(
-                env.observation_space, self.model, checkpoint, "ACStateObservation"
-            )
-        except Exception:
-            if pretrain_steps is not None and save_dir is None:
-                discard_temporary(checkpoint)  # no acstate-* folder left behind
-            raise
         self.memo = CodeMemo(self.model)
         self.checkpoint = checkpoint
         self.one_hot = one_hot
@@ -151,6 +140,11 @@ class ACStateVectorObservation(VectorObservationWrapper, gym.utils.RecordConstru
 
     Gymnasium's vector observation wrappers support the ``NEXT_STEP`` (default) and
     ``DISABLED`` autoreset modes, in which no final observation is reported in ``info``.
+    As :class:`ACStateObservation`, it takes a saved encoder or ``pretrain_steps``; it
+    pretrains on a copy of one sub-env (see
+    :func:`~acstate_wrapper.integrations.pretraining.sub_env_to_pretrain_on`), so the
+    same ``seed`` and ``train_config`` give the encoder that ``ACStateObservation``
+    trains on that env.
 
     Args:
         env: a vector env whose single observation space matches the encoder.
@@ -158,6 +152,8 @@ class ACStateVectorObservation(VectorObservationWrapper, gym.utils.RecordConstru
         one_hot: one-hot ``Box`` observations instead of ``Discrete``.
         device: where to encode (default ``"cpu"``; ``"auto"``, ``"cuda"``, ...); the
             codes come back as numpy arrays.
+        pretrain_steps, train_config, seed, save_dir, progress: pretraining on wrap
+            instead of ``checkpoint``, as for :class:`ACStateObservation`.
 
     Example:
         >>> import gymnasium as gym, exo_envs
@@ -169,18 +165,35 @@ class ACStateVectorObservation(VectorObservationWrapper, gym.utils.RecordConstru
     """
 
     def __init__(
-        self, env: VectorEnv, checkpoint: PathLike, one_hot: bool = False, device: str = "cpu"
+        self,
+        env: VectorEnv,
+        checkpoint: PathLike | None = None,
+        one_hot: bool = False,
+        device: str = "cpu",
+        *,
+        pretrain_steps: int | None = None,
+        train_config: TrainConfig | None = None,
+        seed: int = 0,
+        save_dir: PathLike | None = None,
+        progress: bool = True,
     ) -> None:
-        checkpoint = os.fspath(checkpoint)
+        checkpoint, self.model = wrapped_encoder(
+            "ACStateVectorObservation",
+            lambda: sub_env_to_pretrain_on(env),
+            env.single_observation_space,
+            checkpoint,
+            device,
+            pretrain_steps,
+            train_config,
+            seed,
+            save_dir,
+            progress,
+        )
         gym.utils.RecordConstructorArgs.__init__(
             self, checkpoint=checkpoint, one_hot=one_hot, device=device
         )
         VectorObservationWrapper.__init__(self, env)
-        self.model = load_frozen(checkpoint, device)
         self.memo = CodeMemo(self.model)
-        check_observation_space(
-            env.single_observation_space, self.model, checkpoint, "ACStateVectorObservation"
-        )
         self.checkpoint = checkpoint
         self.one_hot = one_hot
         self.single_observation_space = code_space(self.model.n_codes, one_hot)

@@ -1,12 +1,23 @@
-"""Pretraining on wrap: random steps in a copy of the env, then an encoder trained and saved."""
+"""Pretraining on wrap: random steps in a copy of the env, then an encoder trained and saved.
+
+The wrappers (:mod:`~acstate_wrapper.integrations.gym_wrappers`,
+:mod:`~acstate_wrapper.integrations.sb3`) take either a saved encoder or
+``pretrain_steps``; :func:`wrapped_encoder` is that choice, once for all of them. A
+vector env pretrains on a copy of one of its sub-envs (:func:`sub_env_to_pretrain_on`).
+"""
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+import os
 import shutil
 import tempfile
+import warnings
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -19,7 +30,13 @@ from acstate_wrapper.data import (
     collect_random,
     discrete_action_count,
 )
-from acstate_wrapper.integrations.encoder_source import PathLike
+from acstate_wrapper.integrations.encoder_source import (
+    PathLike,
+    check_observation_space,
+    load_frozen,
+)
+from acstate_wrapper.nn.device import resolve_device
+from acstate_wrapper.nn.model import ACStateModel
 from acstate_wrapper.training.trainer import TrainConfig, train
 from exo_envs.validation import check_int
 
@@ -34,6 +51,128 @@ def _env_copy(env: gym.Env) -> gym.Env:
         if twin is not None and twin.observation_space == env.observation_space:
             return twin
     return copy.deepcopy(env)
+
+
+RECORDING_WRAPPERS = frozenset({"stable_baselines3.common.monitor:Monitor"})
+"""Wrappers that only record (episode returns and lengths): left out of a rebuilt env
+without a warning."""
+
+
+def _recreatable(spec: gym.envs.registration.EnvSpec) -> gym.envs.registration.EnvSpec:
+    """``spec`` without the wrappers ``gym.make`` cannot rebuild (those that do not record
+    their arguments, such as the ``Monitor`` SB3's ``make_vec_env`` adds); a warning names
+    each one left out that is not in :data:`RECORDING_WRAPPERS` (it may change what the
+    encoder should learn)."""
+    kept = tuple(w for w in spec.additional_wrappers if w.kwargs is not None)
+    dropped = [
+        w.name
+        for w in spec.additional_wrappers
+        if w.kwargs is None and w.entry_point not in RECORDING_WRAPPERS
+    ]
+    if dropped:
+        warnings.warn(
+            f"pretraining on {spec.id} without the wrappers {dropped}, which its spec cannot "
+            "rebuild (they do not record their arguments); if they change the observations' "
+            "dynamics, pretrain on one env and pass the checkpoint instead",
+            stacklevel=4,
+        )
+    return dataclasses.replace(spec, additional_wrappers=kept)
+
+
+PRETRAIN_ON_ONE_ENV = (
+    "pretrain on one env instead: ACStateObservation(env, pretrain_steps=N, save_dir=FOLDER), "
+    "then pass checkpoint=FOLDER to the vector wrapper"
+)
+
+
+@contextmanager
+def sub_env_to_pretrain_on(vector_env: Any) -> Iterator[gym.Env]:
+    """An env like the sub-envs of a Gymnasium ``VectorEnv`` or an SB3 ``VecEnv``, for
+    :func:`pretrain_encoder` to copy: the first sub-env itself where this process holds
+    it (``SyncVectorEnv``, ``DummyVecEnv``; it is copied, never stepped), else one made
+    from the sub-envs' spec (``AsyncVectorEnv``, ``SubprocVecEnv``) without the
+    wrappers a spec cannot rebuild, and closed on exit. Its observation and action
+    spaces must be the vector env's per-env spaces (a vector wrapper that changes them,
+    such as a frame stack, cannot pretrain so).
+
+    Raises:
+        ValueError: the sub-envs have no spec to make one from, or the env has other
+            spaces; the message names the way round (pretrain on one env).
+    """
+    held = getattr(vector_env, "envs", None)
+    if held:
+        env, made = held[0], False
+    else:
+        spec = vector_env.get_attr("spec")[0]
+        if spec is None:
+            raise ValueError(
+                f"the vector env's sub-envs have no spec to make one from; {PRETRAIN_ON_ONE_ENV}"
+            )
+        env, made = gym.make(_recreatable(spec)), True
+    try:
+        found = (env.observation_space, env.action_space)
+        wanted = (
+            getattr(vector_env, "single_observation_space", vector_env.observation_space),
+            getattr(vector_env, "single_action_space", vector_env.action_space),
+        )
+        if found != wanted:
+            raise ValueError(
+                f"a sub-env to pretrain on has the spaces {found}, the vector env's per-env "
+                f"spaces are {wanted}; {PRETRAIN_ON_ONE_ENV}"
+            )
+        yield env
+    finally:
+        if made:
+            env.close()
+
+
+def wrapped_encoder(
+    what: str,
+    env_to_pretrain_on: Callable[[], AbstractContextManager[gym.Env]],
+    observation_space: gym.Space,
+    checkpoint: PathLike | None,
+    device: str,
+    pretrain_steps: int | None,
+    train_config: TrainConfig | None,
+    seed: int,
+    save_dir: PathLike | None,
+    progress: bool,
+) -> tuple[str, ACStateModel]:
+    """The encoder folder and frozen model a wrapper (named ``what``) observes through:
+    ``checkpoint``, or one that :func:`pretrain_encoder` trains on a copy of the env
+    ``env_to_pretrain_on()`` holds (``contextlib.nullcontext(env)`` for one env,
+    :func:`sub_env_to_pretrain_on` for a vector env); its input must fit
+    ``observation_space`` (one env's). A folder pretrained into the temporary directory
+    is removed again if the model does not load or fit.
+
+    Raises:
+        ValueError: neither or both of ``checkpoint`` and ``pretrain_steps``; an unknown
+            or absent ``device`` (before pretraining); a shape mismatch.
+        TypeError: see :func:`pretrain_encoder` and
+            :func:`~acstate_wrapper.integrations.encoder_source.check_observation_space`.
+        acstate_wrapper.checkpoint.CheckpointError: a missing or corrupt checkpoint.
+    """
+    resolve_device(device)
+    if (checkpoint is None) == (pretrain_steps is None):
+        raise ValueError(
+            f"{what} needs exactly one of checkpoint= (a saved encoder folder) "
+            f"or pretrain_steps= (train one on wrap), got checkpoint={checkpoint!r}, "
+            f"pretrain_steps={pretrain_steps!r}"
+        )
+    if pretrain_steps is not None:
+        with env_to_pretrain_on() as env:
+            checkpoint = pretrain_encoder(
+                env, pretrain_steps, train_config, seed=seed, save_dir=save_dir, progress=progress
+            )
+    folder = os.fspath(checkpoint)
+    try:
+        model = load_frozen(folder, device)
+        check_observation_space(observation_space, model, folder, what)
+    except BaseException:
+        if pretrain_steps is not None and save_dir is None:
+            discard_temporary(folder)  # no acstate-* folder left behind
+        raise
+    return folder, model
 
 
 def pretrain_encoder(

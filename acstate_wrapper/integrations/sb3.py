@@ -31,9 +31,11 @@ from acstate_wrapper.integrations.encoder_source import (
     encode_batch,
     load_frozen,
 )
+from acstate_wrapper.integrations.pretraining import sub_env_to_pretrain_on, wrapped_encoder
 from acstate_wrapper.nn.code_memo import CodeMemo
 from acstate_wrapper.nn.device import resolve_device
 from acstate_wrapper.nn.model import ACStateModel, ModelConfig
+from acstate_wrapper.training.trainer import TrainConfig
 
 __all__ = ["ACStateFeaturesExtractor", "VecACStateObservation", "encoder_config_json"]
 
@@ -53,6 +55,11 @@ class VecACStateObservation(VecEnvWrapper):
         one_hot: one-hot ``Box`` observations instead of ``Discrete``.
         device: where to encode (default ``"cpu"``; ``"auto"``, ``"cuda"``, ``"cuda:N"``,
             ``"mps"``); the codes come back as numpy arrays whatever the agent's device.
+        pretrain_steps, train_config, seed, save_dir, progress: instead of
+            ``checkpoint``, pretrain on a copy of one sub-env, as
+            :class:`~acstate_wrapper.integrations.gym_wrappers.ACStateObservation` does
+            on its env (see
+            :func:`~acstate_wrapper.integrations.pretraining.sub_env_to_pretrain_on`).
 
     Example:
         >>> from stable_baselines3.common.env_util import make_vec_env
@@ -65,14 +72,31 @@ class VecACStateObservation(VecEnvWrapper):
     """
 
     def __init__(
-        self, venv: VecEnv, checkpoint: PathLike, one_hot: bool = False, device: str = "cpu"
+        self,
+        venv: VecEnv,
+        checkpoint: PathLike | None = None,
+        one_hot: bool = False,
+        device: str = "cpu",
+        *,
+        pretrain_steps: int | None = None,
+        train_config: TrainConfig | None = None,
+        seed: int = 0,
+        save_dir: PathLike | None = None,
+        progress: bool = True,
     ) -> None:
-        self.checkpoint = os.fspath(checkpoint)
-        self.model = load_frozen(self.checkpoint, device)
-        self.memo = CodeMemo(self.model)
-        check_observation_space(
-            venv.observation_space, self.model, self.checkpoint, "VecACStateObservation"
+        self.checkpoint, self.model = wrapped_encoder(
+            "VecACStateObservation",
+            lambda: sub_env_to_pretrain_on(venv),
+            venv.observation_space,
+            checkpoint,
+            device,
+            pretrain_steps,
+            train_config,
+            seed,
+            save_dir,
+            progress,
         )
+        self.memo = CodeMemo(self.model)
         self.one_hot = one_hot
         super().__init__(venv, observation_space=code_space(self.model.n_codes, one_hot))
 
