@@ -157,11 +157,18 @@ class ACStateVectorObservation(VectorObservationWrapper, gym.utils.RecordConstru
 
     Example:
         >>> import gymnasium as gym, exo_envs
-        >>> envs = gym.make_vec("ExoEnvs/NineMaze-v0", num_envs=2, obs_type="grid")
+        >>> from acstate_wrapper.nn.bottleneck import BottleneckConfig
+        >>> envs = gym.make_vec("ExoEnvs/NineMaze-v0", num_envs=2, obs_type="grid", num_exo=1)
         >>> ACStateVectorObservation(envs, "/no/such/folder")  # doctest: +ELLIPSIS
         Traceback (most recent call last):
         ...
         acstate_wrapper.checkpoint.CheckpointError: no config.json in /no/such/folder: ...
+        >>> config = TrainConfig(steps=100, batch_size=64, max_k=4, num_threads=1,
+        ...                      bottleneck=BottleneckConfig(n_codes=16))  # tiny, for speed
+        >>> wrapped = ACStateVectorObservation(envs, pretrain_steps=300, train_config=config,
+        ...                                    progress=False)
+        >>> wrapped.single_observation_space, wrapped.reset(seed=0)[0].shape
+        (Discrete(16), (2,))
     """
 
     def __init__(
