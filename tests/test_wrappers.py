@@ -331,7 +331,7 @@ def test_vector_wrappers_pretrain_as_the_single_wrapper_does_on_one_sub_env(tmp_
     """Every vector wrapper pretrains on a copy of one sub-env, so the same seed and
     settings give the encoder ``ACStateObservation`` trains on one env, whether the
     sub-envs live in this process or in workers (then rebuilt from their spec, without
-    the ``Monitor`` SB3 adds, and without a warning for it)."""
+    the ``Monitor`` SB3 adds, and without a warning for it), under vector wrappers too."""
     settings = {"pretrain_steps": 300, "train_config": TINY, "seed": 3, "progress": False}
     single = ACStateObservation(make(), save_dir=tmp_path / "single", **settings)
 
@@ -349,7 +349,9 @@ def test_vector_wrappers_pretrain_as_the_single_wrapper_does_on_one_sub_env(tmp_
         "one_hot": False,
         "device": "cpu",
     }
-    workers = gym.make_vec(MAZE, 2, vectorization_mode="async", **MAZE_KWARGS)
+    workers = gym.wrappers.vector.RecordEpisodeStatistics(  # read below vector wrappers
+        gym.make_vec(MAZE, 2, vectorization_mode="async", **MAZE_KWARGS)
+    )
     try:
         assert_same_encoder(
             ACStateVectorObservation(workers, save_dir=tmp_path / "async", **settings)

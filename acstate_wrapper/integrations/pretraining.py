@@ -91,19 +91,20 @@ def sub_env_to_pretrain_on(vector_env: Any) -> Iterator[gym.Env]:
     :func:`pretrain_encoder` to copy: the first sub-env itself where this process holds
     it (``SyncVectorEnv``, ``DummyVecEnv``; it is copied, never stepped), else one made
     from the sub-envs' spec (``AsyncVectorEnv``, ``SubprocVecEnv``) without the
-    wrappers a spec cannot rebuild, and closed on exit. Its observation and action
-    spaces must be the vector env's per-env spaces (a vector wrapper that changes them,
-    such as a frame stack, cannot pretrain so).
+    wrappers a spec cannot rebuild, and closed on exit; both below any vector wrappers.
+    Its observation and action spaces must be the vector env's per-env spaces (a vector
+    wrapper that changes them, such as a frame stack, cannot pretrain so).
 
     Raises:
         ValueError: the sub-envs have no spec to make one from, or the env has other
             spaces; the message names the way round (pretrain on one env).
     """
-    held = getattr(vector_env, "envs", None)
+    base = vector_env.unwrapped  # below Gymnasium's and SB3's vector wrappers
+    held = getattr(base, "envs", None)
     if held:
         env, made = held[0], False
     else:
-        spec = vector_env.get_attr("spec")[0]
+        spec = base.get_attr("spec")[0]
         if spec is None:
             raise ValueError(
                 f"the vector env's sub-envs have no spec to make one from; {PRETRAIN_ON_ONE_ENV}"
