@@ -105,6 +105,27 @@ def test_cached_encoder_inputs_train_exactly_as_uncached(maze_data, monkeypatch)
     assert cached.history == uncached.history
 
 
+def test_a_frozen_encoders_output_is_kept_where_its_inputs_did_not_fit(maze_data, monkeypatch):
+    """Once quantizing, the frozen encoder's output is computed once and kept even where
+    the prepared inputs were over their budget (then it is prepared a chunk at a time):
+    the same codes and history as running the encoder, at a learning rate of 0, at every
+    step."""
+    env, train_traj, test_traj = maze_data
+    config = dataclasses.replace(SMALL, steps=300)
+    monkeypatch.setattr(pairs, "prepared_inputs", lambda model, observations: None)  # over budget
+    runs = {}
+    for name in ("kept", "every step"):
+        built = trainer.Trainer(train_traj, config, env.observation_space)
+        runs[name] = (built, built.run(progress=False))
+        monkeypatch.setattr(pairs.PairSource, "freeze", lambda self, model, chunk=1024: None)
+    (kept, first), (_, second) = runs["kept"], runs["every step"]
+    assert kept.train_pairs.features and kept.val_pairs.features
+    np.testing.assert_array_equal(
+        first.model.encode(test_traj.observations), second.model.encode(test_traj.observations)
+    )
+    assert first.history == second.history
+
+
 def test_the_multi_tensor_adam_trains_exactly_as_the_per_tensor_loop(maze_data, monkeypatch):
     """The trainer's ``foreach`` Adam changes speed, not results: every parameter to the
     bit, the history and the codes."""

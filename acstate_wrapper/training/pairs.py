@@ -16,15 +16,16 @@ PREPARED_CACHE_BYTES = 1 << 30
 class PairSource:
     """Pairs ``(x_t, x_{t+k}, a_t, k)`` from one part of the trajectory.
 
-    When the objective reads no raw observations, the encoder's parameter-free input
-    preparation (scaling, channels first, pooling image tiles) runs once over the part
-    and the batches carry its output (if it fits in :data:`PREPARED_CACHE_BYTES`): on
-    NineMaze pixels, preparing each batch afresh cost ten times the network's forward
-    and backward pass.
+    When the objective reads no raw observations (``cache``), the encoder's
+    parameter-free input preparation (scaling, channels first, pooling image tiles) runs
+    once over the part and the batches carry its output (if it fits in
+    :data:`PREPARED_CACHE_BYTES`): on NineMaze pixels, preparing each batch afresh cost
+    ten times the network's forward and backward pass.
     """
 
     def __init__(self, part: Trajectory, model: ACStateModel, cache: bool) -> None:
         self.part, self.device = part, model.device
+        self.cache = cache
         self.inputs = prepared_inputs(model, part.observations) if cache else None
         self.features = False
 
@@ -32,19 +33,38 @@ class PairSource:
     def freeze(self, model: ACStateModel, chunk: int = 1024) -> None:
         """From now on batches carry the encoder's output for every step, computed once
         here: call it when the encoder stops learning (then only the bottleneck and the
-        heads train, and a step costs no encoder pass). Needs the prepared inputs."""
-        if self.inputs is None:
+        heads train, and a step costs no encoder pass). The output is small (``out_dim``
+        floats a step), so it is kept where the prepared inputs did not fit
+        :data:`PREPARED_CACHE_BYTES` too, prepared a chunk at a time: the default house
+        (16,000 training frames of 12 views, 2.4 GB prepared) otherwise ran the encoder
+        forward and backward at every step of its quantizing phase, at a learning rate
+        of 0. Not for an objective that reads raw observations, nor past that budget."""
+        if not self.cache or self.features:
             return
         was_training = model.training
         model.eval()
+        first = model.encoder_output(self._prepared(model, 0, 1), from_prepared=True)
+        if first.numel() * first.element_size() * len(self.part.observations) > (
+            PREPARED_CACHE_BYTES
+        ):
+            model.train(was_training)
+            return
         self.inputs = torch.cat(
             [
-                model.encoder_output(self.inputs[start : start + chunk], from_prepared=True)
-                for start in range(0, len(self.inputs), chunk)
+                model.encoder_output(self._prepared(model, start, start + chunk), True)
+                for start in range(0, len(self.part.observations), chunk)
             ]
         )
         model.train(was_training)
         self.features = True
+
+    def _prepared(self, model: ACStateModel, start: int, stop: int) -> torch.Tensor:
+        """The prepared encoder inputs of steps ``start .. stop-1`` (from the cache where
+        they fit it)."""
+        if self.inputs is not None:
+            return self.inputs[start:stop]
+        rows = torch.from_numpy(self.part.observations[start:stop]).to(self.device)
+        return model.encoder.prepared(rows)
 
     def batch(self, t: np.ndarray, k: np.ndarray) -> PairBatch:
         if self.inputs is None:

@@ -761,7 +761,7 @@ class Trainer:
             model.resize_codebook(2 * model.n_codes)
             model.quantizer.initialise(features)
         self.stopping = EarlyStopping(model, config.patience)  # the codebook's new shape
-        if config.finetune_lr == 0 and self.train_pairs.prepared:
+        if config.finetune_lr == 0:
             self.train_pairs.freeze(model)
             self.val_pairs.freeze(model)
             self._build_probes()
