@@ -119,7 +119,10 @@ def sub_env_to_pretrain_on(vector_env: Any) -> Iterator[gym.Env]:
         if found != wanted:
             raise ValueError(
                 f"a sub-env to pretrain on has the spaces {found}, the vector env's per-env "
-                f"spaces are {wanted}; {PRETRAIN_ON_ONE_ENV}"
+                f"spaces are {wanted}: a vector wrapper changed them (a frame stack, a "
+                "transpose); apply it after this wrapper, to the codes, or train an encoder "
+                "on observations like the vector env's (pretrain_encoder on one env "
+                "wrapped so) and pass its folder as checkpoint=FOLDER"
             )
         yield env
     finally:
