@@ -79,12 +79,6 @@ def _recreatable(spec: gym.envs.registration.EnvSpec) -> gym.envs.registration.E
     return dataclasses.replace(spec, additional_wrappers=kept)
 
 
-PRETRAIN_ON_ONE_ENV = (
-    "pretrain on one env instead: ACStateObservation(env, pretrain_steps=N, save_dir=FOLDER), "
-    "then pass checkpoint=FOLDER to the vector wrapper"
-)
-
-
 @contextmanager
 def sub_env_to_pretrain_on(vector_env: Any) -> Iterator[gym.Env]:
     """An env like the sub-envs of a Gymnasium ``VectorEnv`` or an SB3 ``VecEnv``, for
@@ -107,7 +101,9 @@ def sub_env_to_pretrain_on(vector_env: Any) -> Iterator[gym.Env]:
         spec = base.get_attr("spec")[0]
         if spec is None:
             raise ValueError(
-                f"the vector env's sub-envs have no spec to make one from; {PRETRAIN_ON_ONE_ENV}"
+                "the vector env's sub-envs have no spec to make one from; pretrain on one env "
+                "instead: ACStateObservation(env, pretrain_steps=N, save_dir=FOLDER), then pass "
+                "checkpoint=FOLDER to the vector wrapper"
             )
         env, made = gym.make(_recreatable(spec)), True
     try:

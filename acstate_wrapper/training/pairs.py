@@ -44,9 +44,7 @@ class PairSource:
         was_training = model.training
         model.eval()
         first = model.encoder_output(self._prepared(model, 0, 1), from_prepared=True)
-        if first.numel() * first.element_size() * len(self.part.observations) > (
-            PREPARED_CACHE_BYTES
-        ):
+        if not _fits_cache(first, len(self.part.observations)):
             model.train(was_training)
             return
         self.inputs = torch.cat(
@@ -124,7 +122,7 @@ def prepared_inputs(
 ) -> torch.Tensor | None:
     """``model.encoder.prepared`` of every observation, or None if over the budget."""
     first = model.encoder.prepared(torch.from_numpy(observations[:1]).to(model.device))
-    if first.numel() * first.element_size() * len(observations) > PREPARED_CACHE_BYTES:
+    if not _fits_cache(first, len(observations)):
         return None
     inputs = torch.empty(
         (len(observations), *first.shape[1:]), dtype=first.dtype, device=first.device
@@ -133,3 +131,10 @@ def prepared_inputs(
         rows = torch.from_numpy(observations[start : start + chunk]).to(model.device)
         inputs[start : start + chunk] = model.encoder.prepared(rows)
     return inputs
+
+
+def _fits_cache(first: torch.Tensor, steps: int) -> bool:
+    """Whether ``steps`` rows like ``first`` (one step's, batched) fit
+    :data:`PREPARED_CACHE_BYTES`: the one budget of the prepared inputs and of the frozen
+    encoder's output."""
+    return first.numel() * first.element_size() * steps <= PREPARED_CACHE_BYTES
