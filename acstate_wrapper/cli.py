@@ -564,8 +564,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument(
         "--sweep",
         action="store_true",
-        help="generality: the smallest of 1,000 .. the case's samples at which every seed "
-        "meets the targets",
+        help="generality: the smallest of 1,000 .. the case's samples (or --samples, which may "
+        "be above it) at which every seed meets the targets",
     )
     b.add_argument("--out", default="runs/bench", help="results folder")
     b.add_argument("--quiet", action="store_true", help="no progress output")

@@ -8,7 +8,8 @@ case trained with the default ``TrainConfig`` for seeds 0 .. N-1, scored on a fr
 held-out trajectory, every seed held to the case's targets. Results go to
 ``benchmarks/results/generality/bench_generality.{json,md}`` (``--out DIR``: to
 ``DIR/generality/``); running some cases again replaces only their rows. ``--sweep``
-reports the smallest sample count at which every seed meets its targets.
+reports the smallest sample count at which every seed meets its targets, up to the case's
+own or up to ``--samples N`` above it (for a case that misses at its own count).
 """
 
 from __future__ import annotations

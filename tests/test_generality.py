@@ -149,6 +149,22 @@ def test_sweep_reports_the_first_count_every_seed_meets(tmp_path, monkeypatch):
     assert rows["ninemaze-grid"]["first_met"] == "3000"  # the earlier row is kept
 
 
+def test_a_sweep_past_the_cases_own_count_finds_where_it_first_meets(tmp_path, monkeypatch):
+    calls = []
+    fake = _fake_run_seed(30_000)
+    monkeypatch.setattr(
+        generality, "run_seed", lambda case, n, s, *a: calls.append((n, s)) or fake(case, n, s)
+    )
+    config = GeneralityConfig(
+        seeds=2, only=("ninemaze-grid",), samples=50_000, sweep=True, out=tmp_path
+    )
+    (row,) = run_generality(config, progress=False).rows
+    assert row["first_met"] == "30000" and row["samples"] == 30_000
+    below = [1000, 2000, 3000, 5000, 10_000, 14_000, 20_000, 25_000]  # one seed each
+    assert calls == [(n, 0) for n in below] + [(30_000, 0), (30_000, 1)]  # 40,000 not tried
+    assert "--samples 50000 --sweep" in row["command"]
+
+
 def test_cli_bench_generality_options_are_checked():
     with pytest.raises(SystemExit, match="apply to `acstate bench generality` only"):
         main(["bench", "housenav", "--sweep"])

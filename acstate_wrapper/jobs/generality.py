@@ -39,8 +39,9 @@ from exo_envs.suite import SUITE_SPECS
 from exo_envs.validation import check_int
 
 DEFAULT_OUT = Path("runs/bench/generality")
-LADDER = (1_000, 2_000, 3_000, 5_000, 10_000, 14_000, 20_000, 25_000)
-"""The sample counts a sweep tries, up to each case's own."""
+LADDER = (1_000, 2_000, 3_000, 5_000, 10_000, 14_000, 20_000, 25_000, 30_000, 40_000, 50_000)
+"""The sample counts a sweep tries, up to each case's own (or ``samples``, which may be
+above it: the count at which a case that misses at its own first meets its targets)."""
 
 
 @dataclass(frozen=True)
@@ -168,8 +169,8 @@ class GeneralityConfig:
         seeds: seeds ``0 .. seeds-1`` per case.
         only: case names to run (empty: every case).
         samples: training samples of every case run (None: each case's own).
-        sweep: try the sample counts of :data:`LADDER` up to the case's, smallest first,
-            and report the first at which every seed meets the targets.
+        sweep: try the sample counts of :data:`LADDER` up to the case's (or ``samples``),
+            smallest first, and report the first at which every seed meets the targets.
         eval_samples: steps of each held-out trajectory.
         out: the results folder.
     """
