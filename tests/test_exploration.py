@@ -90,9 +90,47 @@ def test_config_and_env_errors():
         ExploreConfig(samples=100, initial_random=200)
     with pytest.raises(ValueError, match="random_step must be one of"):
         GoalSeeker(LatentMDP(2, 2), Planner(LatentMDP(2, 2)), np.random.default_rng(), "late")
-    goal_env = gym.make("ExoEnvs/NineMazeGoal-v0", obs_type="grid", max_episode_steps=5)
-    with pytest.raises(RuntimeError, match="one long trajectory"):
-        explore(goal_env, ExploreConfig(samples=50, initial_random=50), progress=False)
+
+
+class EpisodeEnds(gym.Wrapper):
+    """Records the steps whose action ended an episode."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.steps, self.ends = 0, []
+
+    def step(self, action):
+        result = self.env.step(action)
+        if result[2] or result[3]:
+            self.ends.append(self.steps)
+        self.steps += 1
+        return result
+
+
+def test_exploration_resets_an_env_whose_episodes_end_and_nothing_crosses_a_reset():
+    env = EpisodeEnds(gym.make("ExoEnvs/NineMazeGoal-v0", obs_type="grid", max_episode_steps=7))
+    config = ExploreConfig(
+        samples=600,
+        initial_random=200,
+        refit_every=200,
+        refit_steps=30,
+        eval_samples=100,
+        train=TrainConfig(steps=60, max_k=8, batch_size=64, eval_every=30),
+    )
+    model, mdp, trajectory, report = explore(env, config, progress=False)
+    assert len(trajectory) == 700 and report.metrics is not None
+    resets = np.array(env.ends)  # action t ended an episode: observation t+1 is the next's
+    assert len(resets) >= 700 // 7
+    random_steps = np.flatnonzero(trajectory.random_mask)
+    assert (random_steps > 200).any()  # the planned blocks took random actions too
+    for t in random_steps:  # no training pair of the walk or of a plan crosses a reset
+        assert not ((resets >= t) & (resets < t + trajectory.horizon[t])).any()
+    kept = np.ones(700, bool)
+    kept[resets] = False
+    codes = model.encode(trajectory.observations)
+    counted = LatentMDP.from_codes(codes, trajectory.actions, model.n_codes, 4, kept)
+    assert np.array_equal(mdp.counts, counted.counts)  # the moves into a reset left out
+    assert mdp.n_transitions == 700 - len(resets)
 
 
 @pytest.fixture(scope="module")

@@ -45,6 +45,18 @@ def test_counts_match_a_plain_loop(seed):
     np.testing.assert_array_equal(mdp.action_counts(), mdp.counts.sum(axis=2))
 
 
+def test_moves_marked_invalid_are_not_counted():
+    codes, actions = random_trajectory(4)
+    valid = np.random.default_rng(4).random(len(actions)) > 0.2  # False: a reset after t
+    mdp = LatentMDP.from_codes(codes, actions, 7, 3, valid=valid)
+    kept = np.flatnonzero(valid)
+    expected = np.zeros((7, 3, 7), np.int64)
+    np.add.at(expected, (codes[kept], actions[kept], codes[kept + 1]), 1)
+    np.testing.assert_array_equal(mdp.counts, expected)
+    with pytest.raises(ValueError, match="valid must mark each of the 200 moves"):
+        LatentMDP.from_codes(codes, actions, 7, 3, valid=valid[:-1])
+
+
 def test_incremental_updates_equal_one_batch():
     codes, actions = random_trajectory(3)
     whole = LatentMDP.from_codes(codes, actions, 7, 3)

@@ -145,7 +145,11 @@ def markov_summary(
     MDP does, with a message that suggests ``--objective acdf`` where codes merge states
     and more varied data where they change at random."""
     forward = LatentMDP.from_codes(
-        train_codes, train_traj.actions, model.n_codes, train_traj.n_actions
+        train_codes,
+        train_traj.actions,
+        model.n_codes,
+        train_traj.n_actions,
+        valid=train_traj.horizon > 0,  # no move across a reset
     ).transition_probs()
     found = markov_check(
         test_codes,

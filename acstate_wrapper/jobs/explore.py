@@ -16,6 +16,8 @@ visited codes, refitting as the data grows.
   of ``refit_every`` goal-seeking steps, each after a refit of the encoder (warm-started
   weights, a fresh codebook so that new states get new codes). After the budget, a
   held-out block of ``eval_samples`` more steps, never trained on, gives the metrics.
+  Where an episode ends (a goal, a hole, a time limit), the env is reset and the plan
+  under way ends with it: no training pair and no counted move crosses the reset.
 * :func:`~acstate_wrapper.jobs.planning_trials.planning_success` measures what the
   learned graph is worth: start and goal cells at random, plan in the graph, execute in the env.
 
@@ -44,6 +46,7 @@ from acstate_wrapper.data import (
     TrajectoryRecorder,
     check_box_observations,
     discrete_action_count,
+    segment_horizon,
 )
 from acstate_wrapper.ground_truth import GroundTruth, ground_truth_of
 from acstate_wrapper.jobs.planning_trials import PlanningResult, planning_success
@@ -228,22 +231,25 @@ def _next_interval(interval: int, rows: list[ExploreProgress], config: ExploreCo
 def _random_block(
     env: gym.Env, recorder: TrajectoryRecorder, rng: np.random.Generator, n: int, timings: dict
 ) -> None:
-    """``n`` uniformly random steps; their horizons end with the block."""
+    """``n`` uniformly random steps; their horizons end with the block or their episode."""
     start = time.perf_counter()
     for _ in range(n):
         _step(env, recorder, int(rng.integers(recorder.n_actions)), True)
-    recorder.horizon[recorder.t - n : recorder.t] = n - np.arange(n)
+    first = recorder.t - n
+    recorder.horizon[first : recorder.t] = segment_horizon(recorder.starts[first : recorder.t + 1])
     timings["collect"] += time.perf_counter() - start
 
 
-def _step(env: gym.Env, recorder: TrajectoryRecorder, action: int, is_random: bool) -> None:
+def _step(env: gym.Env, recorder: TrajectoryRecorder, action: int, is_random: bool) -> bool:
+    """Take ``action``; where it ends the episode, record the next one's first
+    observation instead (marked as a start: no pair, no counted move crosses it) and
+    return True."""
     obs, _, terminated, truncated, info = env.step(action)
-    if terminated or truncated:
-        raise RuntimeError(
-            "exploration needs one long trajectory, but the env ended an episode; use an "
-            "env without termination (e.g. ResetMaze-v0 rather than ResetMazeGoal-v0)"
-        )
-    recorder.add(action, is_random, obs, info)
+    ended = terminated or truncated
+    if ended:
+        obs, info = env.reset()  # the env's own generator goes on: deterministic
+    recorder.add(action, is_random, obs, info, episode_start=ended)
+    return ended
 
 
 def _fit(
@@ -269,7 +275,11 @@ def _fit(
 def _latent_mdp(model: ACStateModel, recorder: TrajectoryRecorder) -> LatentMDP:
     codes = model.encode(recorder.observations[: recorder.t + 1])
     return LatentMDP.from_codes(
-        codes, recorder.actions[: recorder.t], model.n_codes, recorder.n_actions
+        codes,
+        recorder.actions[: recorder.t],
+        model.n_codes,
+        recorder.n_actions,
+        valid=~recorder.starts[1 : recorder.t + 1],
     )
 
 
@@ -292,9 +302,12 @@ def _seek_block(
     code = int(memo.encode(recorder.observations[first : first + 1])[0])
     for t in range(first, first + n):
         action, is_random = seeker.act(t, code)
-        _step(env, recorder, action, is_random)
+        ended = _step(env, recorder, action, is_random)
         next_code = int(memo.encode(recorder.observations[t + 1 : t + 2])[0])
-        seeker.record(code, action, next_code)
+        if ended:  # the plan ends with its episode; the next one starts afresh
+            seeker.close(t)
+        else:
+            seeker.record(code, action, next_code)
         code = next_code
     seeker.close(first + n)
     for step, end in seeker.segments:
@@ -333,6 +346,7 @@ def _held_out_metrics(
         held_out.endo_states,
         held_out.actions,
         table,
+        ~recorder.starts[cut + 1 : recorder.t + 1],
     )
 
 

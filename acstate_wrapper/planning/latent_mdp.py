@@ -62,9 +62,17 @@ class LatentMDP:
 
     @classmethod
     def from_codes(
-        cls, codes: np.ndarray, actions: np.ndarray, n_codes: int, n_actions: int
+        cls,
+        codes: np.ndarray,
+        actions: np.ndarray,
+        n_codes: int,
+        n_actions: int,
+        valid: np.ndarray | None = None,
     ) -> LatentMDP:
-        """The model of one trajectory: ``codes[T+1]`` visited, ``actions[T]`` taken."""
+        """The model of one trajectory: ``codes[T+1]`` visited, ``actions[T]`` taken;
+        ``valid[T]`` (bool), where given, marks the moves to count: False where
+        ``codes[t+1]`` is not where ``actions[t]`` led, such as the first code of the
+        next episode after a reset (``trajectory.horizon > 0`` for a random walk)."""
         codes, actions = np.asarray(codes), np.asarray(actions)
         if codes.ndim != 1 or actions.ndim != 1 or len(codes) != len(actions) + 1:
             raise ValueError(
@@ -72,8 +80,13 @@ class LatentMDP:
                 f"actions, codes[t+1] follows actions[t]), got shapes {codes.shape} and "
                 f"{actions.shape}"
             )
+        keep = np.ones(len(actions), bool) if valid is None else np.asarray(valid, bool)
+        if keep.shape != actions.shape:
+            raise ValueError(
+                f"valid must mark each of the {len(actions)} moves, got shape {keep.shape}"
+            )
         mdp = cls(n_codes, n_actions)
-        mdp.update(codes[:-1], actions, codes[1:])
+        mdp.update(codes[:-1][keep], actions[keep], codes[1:][keep])
         return mdp
 
     @classmethod
