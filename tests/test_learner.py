@@ -105,6 +105,24 @@ def test_cached_encoder_inputs_train_exactly_as_uncached(maze_data, monkeypatch)
     assert cached.history == uncached.history
 
 
+def test_cached_cnn_inputs_train_exactly_as_uncached(monkeypatch):
+    """The same for the CNN, whose prepared images are channels first: a view of
+    channels-last frames unless copied, and convolutions over the two memory layouts
+    round differently (1e-8 in the output, 1e-5 in the gradients, then other codes)."""
+    env = gym.make("ExoEnvs/FrozenLakeOverlay-v0", size=32)
+    trajectory = collect_random(env, 700, seed=0, progress=False)
+    train_traj, test_traj = trajectory.slice(0, 600), trajectory.slice(600, 700)
+    config = TrainConfig(steps=40, max_k=4, eval_every=20, batch_size=32)
+    cached = train(train_traj, config, env.observation_space, progress=False)
+    assert isinstance(cached.model.encoder, CNNEncoder)
+    monkeypatch.setattr(pairs, "PREPARED_CACHE_BYTES", 0)
+    uncached = train(train_traj, config, env.observation_space, progress=False)
+    assert cached.history == uncached.history
+    np.testing.assert_array_equal(
+        cached.model.encode(test_traj.observations), uncached.model.encode(test_traj.observations)
+    )
+
+
 def test_a_frozen_encoders_output_is_kept_where_its_inputs_did_not_fit(maze_data, monkeypatch):
     """Once quantizing, the frozen encoder's output is computed once and kept even where
     the prepared inputs were over their budget (then it is prepared a chunk at a time):

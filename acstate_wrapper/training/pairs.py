@@ -20,12 +20,17 @@ class PairSource:
     parameter-free input preparation (scaling, channels first, pooling image tiles) runs
     once over the part and the batches carry its output (if it fits in
     :data:`PREPARED_CACHE_BYTES`): on NineMaze pixels, preparing each batch afresh cost
-    ten times the network's forward and backward pass.
+    ten times the network's forward and backward pass. Over the budget, each batch is
+    prepared afresh into the cache's contiguous layout: the CNN's channels-first input
+    is otherwise a permuted view of channels-last frames, and convolutions over the two
+    layouts round differently (1e-8 in the output, 1e-5 in the gradients), so a run
+    would train apart from the same run below the budget.
     """
 
     def __init__(self, part: Trajectory, model: ACStateModel, cache: bool) -> None:
         self.part, self.device = part, model.device
         self.cache = cache
+        self.encoder = model.encoder  # its preparation has no parameters
         self.inputs = prepared_inputs(model, part.observations) if cache else None
         self.features = False
 
@@ -61,21 +66,28 @@ class PairSource:
         they fit it)."""
         if self.inputs is not None:
             return self.inputs[start:stop]
-        rows = torch.from_numpy(self.part.observations[start:stop]).to(self.device)
-        return model.encoder.prepared(rows)
+        return self._prepare_afresh(self.part.observations[start:stop])
+
+    @torch.no_grad()
+    def _prepare_afresh(self, observations: np.ndarray) -> torch.Tensor:
+        """Prepared inputs laid out as the cache holds them (contiguous)."""
+        rows = torch.from_numpy(observations).to(self.device)
+        return self.encoder.prepared(rows).contiguous()
 
     def batch(self, t: np.ndarray, k: np.ndarray) -> PairBatch:
-        if self.inputs is None:
-            source = self.part.observations
-            now, later = torch.from_numpy(source[t]), torch.from_numpy(source[t + k])
-        else:
+        source = self.part.observations
+        if self.inputs is not None:
             now, later = self.inputs[t], self.inputs[t + k]
+        elif self.cache:  # over the budget
+            now, later = self._prepare_afresh(source[t]), self._prepare_afresh(source[t + k])
+        else:
+            now, later = torch.from_numpy(source[t]), torch.from_numpy(source[t + k])
         return PairBatch(
             now=now.to(self.device),
             later=later.to(self.device),
             actions=torch.from_numpy(self.part.actions[t]).to(self.device),
             k=torch.from_numpy(k).to(self.device),
-            prepared=self.prepared and not self.features,
+            prepared=self.cache and not self.features,
             features=self.features,
         )
 
