@@ -48,20 +48,20 @@ class PairSource:
             return
         was_training = model.training
         model.eval()
-        first = model.encoder_output(self._prepared(model, 0, 1), from_prepared=True)
+        first = model.encoder_output(self._prepared(0, 1), from_prepared=True)
         if not _fits_cache(first, len(self.part.observations)):
             model.train(was_training)
             return
         self.inputs = torch.cat(
             [
-                model.encoder_output(self._prepared(model, start, start + chunk), True)
+                model.encoder_output(self._prepared(start, start + chunk), True)
                 for start in range(0, len(self.part.observations), chunk)
             ]
         )
         model.train(was_training)
         self.features = True
 
-    def _prepared(self, model: ACStateModel, start: int, stop: int) -> torch.Tensor:
+    def _prepared(self, start: int, stop: int) -> torch.Tensor:
         """The prepared encoder inputs of steps ``start .. stop-1`` (from the cache where
         they fit it)."""
         if self.inputs is not None:
