@@ -66,20 +66,15 @@ class PairSource:
         they fit it)."""
         if self.inputs is not None:
             return self.inputs[start:stop]
-        return self._prepare_afresh(self.part.observations[start:stop])
-
-    @torch.no_grad()
-    def _prepare_afresh(self, observations: np.ndarray) -> torch.Tensor:
-        """Prepared inputs laid out as the cache holds them (contiguous)."""
-        rows = torch.from_numpy(observations).to(self.device)
-        return self.encoder.prepared(rows).contiguous()
+        return prepare(self.encoder, self.part.observations[start:stop], self.device)
 
     def batch(self, t: np.ndarray, k: np.ndarray) -> PairBatch:
         source = self.part.observations
         if self.inputs is not None:
             now, later = self.inputs[t], self.inputs[t + k]
         elif self.cache:  # over the budget
-            now, later = self._prepare_afresh(source[t]), self._prepare_afresh(source[t + k])
+            now = prepare(self.encoder, source[t], self.device)
+            later = prepare(self.encoder, source[t + k], self.device)
         else:
             now, later = torch.from_numpy(source[t]), torch.from_numpy(source[t + k])
         return PairBatch(
@@ -102,12 +97,12 @@ class PairSource:
         t_long, k_long = sample_pairs(self.part, n_pairs - n_short, max_k, rng)
         return self.batch(np.concatenate([t_short, t_long]), np.concatenate([k_short, k_long]))
 
-    def prepared_rows(self, model: ACStateModel, t: np.ndarray) -> torch.Tensor:
+    def prepared_rows(self, t: np.ndarray) -> torch.Tensor:
         """The encoder's prepared input of the observations at steps ``t`` (from the cache
         while it holds prepared inputs)."""
         if self.inputs is not None and not self.features:
             return self.inputs[torch.from_numpy(t).to(self.inputs.device)]
-        return model.encoder.prepared(torch.from_numpy(self.part.observations[t]).to(self.device))
+        return prepare(self.encoder, self.part.observations[t], self.device)
 
     def spread_steps(self, n_sample: int) -> np.ndarray:
         """Up to ``n_sample`` evenly spaced random-action steps of the part."""
@@ -124,8 +119,18 @@ class PairSource:
 
     @property
     def prepared(self) -> bool:
-        """Whether batches carry prepared encoder inputs rather than raw observations."""
+        """Whether the part's prepared inputs are cached (then :meth:`spread_sample` gives
+        them rather than raw observations)."""
         return self.inputs is not None
+
+
+@torch.no_grad()
+def prepare(
+    encoder: torch.nn.Module, observations: np.ndarray, device: torch.device
+) -> torch.Tensor:
+    """``encoder.prepared`` of raw observations, contiguous as the cache holds them: the
+    CNN's channels-first input is otherwise a permuted view of channels-last frames."""
+    return encoder.prepared(torch.from_numpy(observations).to(device)).contiguous()
 
 
 @torch.no_grad()
@@ -133,15 +138,16 @@ def prepared_inputs(
     model: ACStateModel, observations: np.ndarray, chunk: int = 256
 ) -> torch.Tensor | None:
     """``model.encoder.prepared`` of every observation, or None if over the budget."""
-    first = model.encoder.prepared(torch.from_numpy(observations[:1]).to(model.device))
+    first = prepare(model.encoder, observations[:1], model.device)
     if not _fits_cache(first, len(observations)):
         return None
     inputs = torch.empty(
         (len(observations), *first.shape[1:]), dtype=first.dtype, device=first.device
     )
     for start in range(0, len(observations), chunk):
-        rows = torch.from_numpy(observations[start : start + chunk]).to(model.device)
-        inputs[start : start + chunk] = model.encoder.prepared(rows)
+        inputs[start : start + chunk] = prepare(
+            model.encoder, observations[start : start + chunk], model.device
+        )
     return inputs
 
 

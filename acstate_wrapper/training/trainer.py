@@ -507,9 +507,9 @@ class Trainer:
         the warm-up's horizons, computed once per encoder (the tile check and the input
         weights read the same statistic)."""
         if self._dependence is None:
-            pairs, model = self.train_pairs, self.model
+            pairs = self.train_pairs
             self._dependence = action_dependence(
-                pairs.part, lambda t: pairs.prepared_rows(model, t), self.config.warmup_k
+                pairs.part, pairs.prepared_rows, self.config.warmup_k
             )
         return self._dependence
 
