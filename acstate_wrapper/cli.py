@@ -328,8 +328,12 @@ def bench(args: argparse.Namespace) -> None:
 
     tables = [name for name in args.table if name != "generality"]
     generality = len(tables) < len(args.table)
-    if not generality and (args.only or args.samples is not None or args.sweep):
-        raise ValueError("--only, --samples and --sweep apply to `acstate bench generality` only")
+    if not generality and (
+        args.only or args.samples is not None or args.sweep or args.sweep_from is not None
+    ):
+        raise ValueError(
+            "--only, --samples, --sweep and --sweep-from apply to `acstate bench generality` only"
+        )
     if generality and args.quick:
         raise ValueError(
             "--quick applies to the paper's tables; for a short generality run pass "
@@ -348,6 +352,7 @@ def bench(args: argparse.Namespace) -> None:
             only=tuple(args.only or ()),
             samples=args.samples,
             sweep=args.sweep,
+            sweep_from=args.sweep_from,
             out=Path(args.out) / "generality",
         )
         print(run_generality(config, progress=not args.quiet).markdown())
@@ -566,6 +571,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="generality: the smallest of 1,000 .. the case's samples (or --samples, which may "
         "be above it) at which every seed meets the targets",
+    )
+    b.add_argument(
+        "--sweep-from",
+        type=samples,
+        default=None,
+        metavar="N",
+        help="generality: start the sweep at N (for a case known to miss below it)",
     )
     b.add_argument("--out", default="runs/bench", help="results folder")
     b.add_argument("--quiet", action="store_true", help="no progress output")

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import gymnasium as gym
@@ -165,9 +166,37 @@ def test_a_sweep_past_the_cases_own_count_finds_where_it_first_meets(tmp_path, m
     assert "--samples 50000 --sweep" in row["command"]
 
 
+def test_a_sweep_from_a_count_starts_there_and_says_what_it_did_not_try(tmp_path, monkeypatch):
+    calls = []
+    fake = _fake_run_seed(30_000)
+    monkeypatch.setattr(
+        generality, "run_seed", lambda case, n, s, *a: calls.append((n, s)) or fake(case, n, s)
+    )
+    config = GeneralityConfig(
+        seeds=2,
+        only=("ninemaze-grid",),
+        samples=50_000,
+        sweep=True,
+        sweep_from=22_000,
+        out=tmp_path,
+    )
+    (row,) = run_generality(config, progress=False).rows
+    assert calls == [(22_000, 0), (25_000, 0), (30_000, 0), (30_000, 1)]
+    assert row["first_met"] == "30000" and "--sweep --sweep-from 22000" in row["command"]
+
+    calls.clear()
+    (row,) = run_generality(replace(config, sweep_from=30_000), progress=False).rows
+    assert calls == [(30_000, 0), (30_000, 1)]
+    assert row["first_met"] == "<= 30000"  # nothing below was tried
+    with pytest.raises(ValueError, match="sweep_from applies to a sweep only"):
+        GeneralityConfig(sweep_from=30_000)
+
+
 def test_cli_bench_generality_options_are_checked():
     with pytest.raises(SystemExit, match="apply to `acstate bench generality` only"):
         main(["bench", "housenav", "--sweep"])
+    with pytest.raises(SystemExit, match="apply to `acstate bench generality` only"):
+        main(["bench", "housenav", "--sweep-from", "20000"])
     with pytest.raises(SystemExit, match="--quick applies to the paper's tables"):
         main(["bench", "generality", "--quick"])
     with pytest.raises(SystemExit, match="unknown generality cases"):

@@ -171,6 +171,9 @@ class GeneralityConfig:
         samples: training samples of every case run (None: each case's own).
         sweep: try the sample counts of :data:`LADDER` up to the case's (or ``samples``),
             smallest first, and report the first at which every seed meets the targets.
+        sweep_from: the least count a sweep tries (None: the ladder's first), for a case
+            already known to miss below it; a sweep that meets there reports
+            ``"<= N"``, since nothing below was tried.
         eval_samples: steps of each held-out trajectory.
         out: the results folder.
     """
@@ -179,6 +182,7 @@ class GeneralityConfig:
     only: tuple[str, ...] = ()
     samples: int | None = None
     sweep: bool = False
+    sweep_from: int | None = None
     eval_samples: int = 3000
     out: Path = DEFAULT_OUT
 
@@ -187,6 +191,10 @@ class GeneralityConfig:
         check_int(self.eval_samples, "eval_samples", low=1)
         if self.samples is not None:
             check_int(self.samples, "samples", low=2)
+        if self.sweep_from is not None:
+            check_int(self.sweep_from, "sweep_from", low=2)
+            if not self.sweep:
+                raise ValueError("sweep_from applies to a sweep only: pass sweep=True (--sweep)")
         unknown = sorted(set(self.only) - set(CASES))
         if unknown:
             raise ValueError(f"unknown generality cases {unknown}; choose from {list(CASES)}")
@@ -198,12 +206,21 @@ class GeneralityConfig:
             parts.append(f"--samples {self.samples}")
         if self.sweep:
             parts.append("--sweep")
+        if self.sweep_from is not None:
+            parts.append(f"--sweep-from {self.sweep_from}")
         return " ".join(parts)
 
 
-def sweep_ladder(top: int) -> list[int]:
-    """The sample counts of a sweep up to ``top``: :data:`LADDER`'s below it, then ``top``."""
-    return [n for n in LADDER if n < top] + [top]
+def sweep_ladder(top: int, start: int | None = None) -> list[int]:
+    """The sample counts of a sweep up to ``top``: :data:`LADDER`'s below it (from
+    ``start`` on, if given), then ``top``.
+
+    Example:
+        >>> sweep_ladder(50_000, start=25_000)
+        [25000, 30000, 40000, 50000]
+    """
+    low = LADDER[0] if start is None else start
+    return [n for n in sorted({low, *LADDER}) if low <= n < top] + [top]
 
 
 REFERENCE_FRAMES = 512
@@ -353,9 +370,12 @@ def sweep_case(
 ) -> dict[str, Any]:
     """The row of ``case`` at the smallest sample count of :func:`sweep_ladder` at which
     every seed meets the targets (below ``top``, a count stops at its first seed that
-    misses), or at ``top`` with every seed if none does; with the counts tried."""
+    misses), or at ``top`` with every seed if none does; with the counts tried.
+    ``config.sweep_from`` starts the ladder there: a sweep met at its first count
+    reports ``"<= N"``."""
     tried = []
-    for samples in sweep_ladder(top):
+    ladder = sweep_ladder(top, config.sweep_from)
+    for samples in ladder:
         per_seed = run_seeds(
             case,
             samples,
@@ -369,7 +389,8 @@ def sweep_case(
         tried.append({"samples": samples, "seeds_run": len(per_seed), "met": met})
         if met or samples == top:
             row = case_row(case, samples, per_seed, config.command(case.name))
-            return {**row, "first_met": str(samples) if met else "not met", "sweep": tried}
+            first = f"<= {samples}" if samples == ladder[0] > LADDER[0] else str(samples)
+            return {**row, "first_met": first if met else "not met", "sweep": tried}
     raise AssertionError("unreachable: the ladder ends at top")
 
 
