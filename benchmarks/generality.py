@@ -1,7 +1,8 @@
 """The generality benchmark (issue 15): AC-State's default configuration on every env.
 
 Usage:
-    python benchmarks/generality.py [--seeds 5] [--only CASE ...] [--samples N] [--sweep [--sweep-from N]]
+    python benchmarks/generality.py [--seeds 5] [--only CASE ...] [--samples N]
+        [--sweep [--sweep-from N]]
 
 The run of ``acstate bench generality`` (:mod:`acstate_wrapper.jobs.generality`): each
 case trained with the default ``TrainConfig`` for seeds 0 .. N-1, scored on a fresh

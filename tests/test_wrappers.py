@@ -327,7 +327,7 @@ def test_gymnasium_vector_wrapper(checkpoint):
     assert one_hot.reset(seed=0)[0].shape == (2, 16)
 
 
-def test_vector_wrappers_pretrain_as_the_single_wrapper_does_on_one_sub_env(tmp_path):
+def test_vector_wrappers_pretrain_as_the_single_wrapper_does_on_one_sub_env(tmp_path, monkeypatch):
     """Every vector wrapper pretrains on a copy of one sub-env, so the same seed and
     settings give the encoder ``ACStateObservation`` trains on one env, whether the
     sub-envs live in this process or in workers (then rebuilt from their spec, without
@@ -352,12 +352,16 @@ def test_vector_wrappers_pretrain_as_the_single_wrapper_does_on_one_sub_env(tmp_
     workers = gym.wrappers.vector.RecordEpisodeStatistics(  # read below vector wrappers
         gym.make_vec(MAZE, 2, vectorization_mode="async", **MAZE_KWARGS)
     )
+    made = []  # envs made in this process: the workers' twin, once (not made, then copied)
+    monkeypatch.setattr(gym, "make", lambda *a, make=gym.make, **k: made.append(a) or make(*a, **k))
     try:
         assert_same_encoder(
             ACStateVectorObservation(workers, save_dir=tmp_path / "async", **settings)
         )
     finally:
         workers.close()
+        monkeypatch.undo()
+    assert len(made) == 1
     dummy = VecACStateObservation(
         make_vec_env(MAZE, 2, env_kwargs=MAZE_KWARGS), save_dir=tmp_path / "dummy", **settings
     )

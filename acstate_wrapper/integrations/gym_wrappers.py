@@ -97,7 +97,7 @@ class ACStateObservation(
     ) -> None:
         checkpoint, self.model = wrapped_encoder(
             "ACStateObservation",
-            lambda: nullcontext(env),
+            lambda: nullcontext((env, False)),
             env.observation_space,
             checkpoint,
             device,

@@ -80,12 +80,13 @@ def _recreatable(spec: gym.envs.registration.EnvSpec) -> gym.envs.registration.E
 
 
 @contextmanager
-def sub_env_to_pretrain_on(vector_env: Any) -> Iterator[gym.Env]:
+def sub_env_to_pretrain_on(vector_env: Any) -> Iterator[tuple[gym.Env, bool]]:
     """An env like the sub-envs of a Gymnasium ``VectorEnv`` or an SB3 ``VecEnv``, for
-    :func:`pretrain_encoder` to copy: the first sub-env itself where this process holds
-    it (``SyncVectorEnv``, ``DummyVecEnv``; it is copied, never stepped), else one made
-    from the sub-envs' spec (``AsyncVectorEnv``, ``SubprocVecEnv``) without the
-    wrappers a spec cannot rebuild, and closed on exit; both below any vector wrappers.
+    :func:`pretrain_encoder`, and whether it is private to the pretraining: the first
+    sub-env itself where this process holds it (``SyncVectorEnv``, ``DummyVecEnv``; not
+    private: it is copied, never stepped), else a private one made from the sub-envs'
+    spec (``AsyncVectorEnv``, ``SubprocVecEnv``) without the wrappers a spec cannot
+    rebuild, stepped itself and closed on exit; both below any vector wrappers.
     Its observation and action spaces must be the vector env's per-env spaces (a vector
     wrapper that changes them, such as a frame stack, cannot pretrain so).
 
@@ -120,7 +121,7 @@ def sub_env_to_pretrain_on(vector_env: Any) -> Iterator[gym.Env]:
                 "on observations like the vector env's (pretrain_encoder on one env "
                 "wrapped so) and pass its folder as checkpoint=FOLDER"
             )
-        yield env
+        yield env, made
     finally:
         if made:
             env.close()
@@ -128,7 +129,7 @@ def sub_env_to_pretrain_on(vector_env: Any) -> Iterator[gym.Env]:
 
 def wrapped_encoder(
     what: str,
-    env_to_pretrain_on: Callable[[], AbstractContextManager[gym.Env]],
+    env_to_pretrain_on: Callable[[], AbstractContextManager[tuple[gym.Env, bool]]],
     observation_space: gym.Space,
     checkpoint: PathLike | None,
     device: str,
@@ -139,9 +140,10 @@ def wrapped_encoder(
     progress: bool,
 ) -> tuple[str, ACStateModel]:
     """The encoder folder and frozen model a wrapper (named ``what``) observes through:
-    ``checkpoint``, or one that :func:`pretrain_encoder` trains on a copy of the env
-    ``env_to_pretrain_on()`` holds (``contextlib.nullcontext(env)`` for one env,
-    :func:`sub_env_to_pretrain_on` for a vector env); its input must fit
+    ``checkpoint``, or one that :func:`pretrain_encoder` trains on the env
+    ``env_to_pretrain_on()`` holds, with whether it is private
+    (``contextlib.nullcontext((env, False))`` for one env, :func:`sub_env_to_pretrain_on`
+    for a vector env); its input must fit
     ``observation_space`` (one env's). A folder pretrained into the temporary directory
     is removed again if the model does not load or fit.
 
@@ -160,9 +162,15 @@ def wrapped_encoder(
             f"pretrain_steps={pretrain_steps!r}"
         )
     if pretrain_steps is not None:
-        with env_to_pretrain_on() as env:
+        with env_to_pretrain_on() as (env, private):
             checkpoint = pretrain_encoder(
-                env, pretrain_steps, train_config, seed=seed, save_dir=save_dir, progress=progress
+                env,
+                pretrain_steps,
+                train_config,
+                seed=seed,
+                save_dir=save_dir,
+                progress=progress,
+                private=private,
             )
     folder = os.fspath(checkpoint)
     try:
@@ -183,11 +191,13 @@ def pretrain_encoder(
     save_dir: PathLike | None = None,
     progress: bool = True,
     reseed: bool = True,
+    *,
+    private: bool = False,
 ) -> Path:
     """Collect ``n_steps`` uniformly random steps in a copy of ``env``, train, save.
 
-    ``env`` itself is not stepped or reset. The result is deterministic under ``seed``
-    (collection) and ``config.seed`` (training).
+    ``env`` itself is not stepped or reset (unless ``private``). The result is
+    deterministic under ``seed`` (collection) and ``config.seed`` (training).
 
     Args:
         env: any Gymnasium env with a ``Discrete`` action space and ``Box`` observations.
@@ -200,6 +210,9 @@ def pretrain_encoder(
         reseed: start parts of the run from seeds of their own (see
             :func:`~acstate_wrapper.data.collect_random`); False for an env whose
             controllable layout follows the reset seed.
+        private: ``env`` was made for this pretraining alone (a vector env's sub-env
+            rebuilt from its spec): collect in it rather than in a copy, which would make
+            the env a second time; the caller closes it.
 
     Returns:
         The checkpoint folder (see :func:`acstate_wrapper.checkpoint.save_model`); its
@@ -217,11 +230,12 @@ def pretrain_encoder(
     check_box_observations(env.observation_space, "pretraining an AC-State encoder")
     n_steps = check_int(n_steps, "pretrain_steps", low=2)
     config = config or TrainConfig()
-    twin = _env_copy(env)
+    twin = env if private else _env_copy(env)
     try:
         trajectory = collect_random(twin, n_steps, seed=seed, progress=progress, reseed=reseed)
     finally:
-        twin.close()
+        if not private:
+            twin.close()
     trajectory = _in_space_dtype(trajectory, env.observation_space)
     result = train(trajectory, config, env.observation_space, progress=progress)
     temporary = save_dir is None
