@@ -13,6 +13,7 @@ import pytest
 import exo_envs  # noqa: F401
 from acstate_wrapper.data import collect_random, sample_pairs
 from acstate_wrapper.jobs.explore import ExploreConfig, _next_interval, explore, run_exploration
+from acstate_wrapper.jobs.planning_trials import planning_success
 from acstate_wrapper.jobs.reports import ExploreProgress
 from acstate_wrapper.planning.goal_seeker import GoalSeeker
 from acstate_wrapper.planning.latent_mdp import LatentMDP
@@ -93,15 +94,22 @@ def test_config_and_env_errors():
 
 
 class EpisodeEnds(gym.Wrapper):
-    """Records the steps whose action ended an episode."""
+    """Records the steps whose action ended an episode, and any step taken after an
+    episode ended and before the next reset."""
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        self.steps, self.ends = 0, []
+        self.steps, self.ends, self.past_an_end, self.ended = 0, [], 0, False
+
+    def reset(self, **kwargs):
+        self.ended = False
+        return self.env.reset(**kwargs)
 
     def step(self, action):
+        self.past_an_end += self.ended
         result = self.env.step(action)
-        if result[2] or result[3]:
+        self.ended = result[2] or result[3]
+        if self.ended:
             self.ends.append(self.steps)
         self.steps += 1
         return result
@@ -131,6 +139,12 @@ def test_exploration_resets_an_env_whose_episodes_end_and_nothing_crosses_a_rese
     counted = LatentMDP.from_codes(codes, trajectory.actions, model.n_codes, 4, kept)
     assert np.array_equal(mdp.counts, counted.counts)  # the moves into a reset left out
     assert mdp.n_transitions == 700 - len(resets)
+    assert env.past_an_end == 0
+    ends = len(env.ends)
+    planning = planning_success(env, model, mdp, trajectory, 30, 20, progress=False)
+    assert len(env.ends) > ends  # trials of 20 steps meet the 7-step limit ...
+    assert env.past_an_end == 0  # ... and end there
+    assert planning.trials == 30 and 0 <= planning.successes <= 30
 
 
 @pytest.fixture(scope="module")

@@ -50,8 +50,10 @@ def planning_success(
 
     The goal's code is the one most often seen in the goal state along ``trajectory``
     (ground truth picks the goal, as a user would pick a goal observation); success is
-    reaching the goal state within ``max_steps``. Needs an env whose ``reset`` accepts
-    ``options={"endo_state": s}`` and that reports ``info["endo_state"]``.
+    reaching the goal state within ``max_steps``, before the episode ends (an episode
+    that ends first, at a time limit or a terminal state, is a failure). Needs an env
+    whose ``reset`` accepts ``options={"endo_state": s}`` and that reports
+    ``info["endo_state"]``.
     """
     if trajectory.endo_states is None:
         raise ValueError("planning_success needs a trajectory with ground-truth endo_states")
@@ -82,10 +84,12 @@ def planning_success(
             costs = planner.action_costs(code, target) if known else np.full(1, np.inf)
             finite = np.isfinite(costs).any()
             action = int(np.argmin(costs)) if finite else int(rng.integers(mdp.n_actions))
-            obs, _, _, _, info = env.step(action)
+            obs, _, terminated, truncated, info = env.step(action)
             if info["endo_state"] == goal:
                 successes += 1
                 ratios.append(step / shortest[start, goal])
+                break
+            if terminated or truncated:
                 break
     return PlanningResult(trials, successes, float(np.mean(ratios)) if ratios else math.inf)
 
