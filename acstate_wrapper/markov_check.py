@@ -35,10 +35,12 @@ from scipy import sparse
 
 from acstate_wrapper.code_consistency import Transitions, lookup
 
-DETERMINISM_THRESHOLD = 0.95
+DETERMINISM_THRESHOLD = 0.98
 """Below this share of held-out transitions going to their pair's likeliest next code,
-the latent MDP is reported as not Markov (an encoder right on 97.5% of steps keeps about
-0.95 of transitions, both ends right)."""
+the latent MDP is reported as not Markov: an encoder right on 99% of steps (the accuracy
+a result needs to be trusted) keeps about 0.98 of transitions, both ends right. Measured
+on the generality benchmark (5 seeds a case): every seed that met its targets scored
+99.8-100%; FrozenLake8x8Overlay's, at 10-20% DDE, 96.1-98.6%, which 0.95 let pass."""
 
 FORWARD_FLOOR = 1e-6
 """The forward model's probability of a held-out transition it never predicted."""

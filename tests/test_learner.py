@@ -489,7 +489,9 @@ def test_diagnosis_problems_from_hand_values():
     random_codes = dataclasses.replace(unclear, two_step=TwoStepExcess(0.015, 0.005, 1000))
     assert "the codes change at random" in random_codes.problems[0]
     assert "1.5% more" in random_codes.problems[0] and "env's own" not in random_codes.problems[0]
-    assert dataclasses.replace(spread, determinism=0.96).problems == []
+    # the threshold follows the 99% accuracy a result needs: 97% of transitions is spread
+    assert list(dataclasses.replace(spread, determinism=0.97).problems_by_kind) == ["random"]
+    assert dataclasses.replace(spread, determinism=0.985).problems == []
 
 
 def last_action_trajectory(steps: int = 3000, n_actions: int = 4, seed: int = 0) -> Trajectory:
