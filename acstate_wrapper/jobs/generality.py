@@ -212,8 +212,8 @@ class GeneralityConfig:
 
 
 def sweep_ladder(top: int, start: int | None = None) -> list[int]:
-    """The sample counts of a sweep up to ``top``: :data:`LADDER`'s below it (from
-    ``start`` on, if given), then ``top``.
+    """The sample counts of a sweep up to ``top``: :data:`LADDER`'s below it (if
+    ``start`` is given, ``start`` and those above it), then ``top``.
 
     Example:
         >>> sweep_ladder(50_000, start=25_000)
