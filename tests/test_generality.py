@@ -130,12 +130,19 @@ def _fake_run_seed(threshold: int):
     return run_seed
 
 
-def test_sweep_reports_the_first_count_every_seed_meets(tmp_path, monkeypatch):
-    calls = []
-    fake = _fake_run_seed(3_000)
+def _record_run_seeds(monkeypatch, threshold: int) -> list[tuple[int, int]]:
+    """Replace ``run_seed`` with :func:`_fake_run_seed`; return the (samples, seed) of
+    each call, as it is made."""
+    calls: list[tuple[int, int]] = []
+    fake = _fake_run_seed(threshold)
     monkeypatch.setattr(
         generality, "run_seed", lambda case, n, s, *a: calls.append((n, s)) or fake(case, n, s)
     )
+    return calls
+
+
+def test_sweep_reports_the_first_count_every_seed_meets(tmp_path, monkeypatch):
+    calls = _record_run_seeds(monkeypatch, 3_000)
     config = GeneralityConfig(seeds=3, only=("ninemaze-grid",), sweep=True, out=tmp_path)
     (row,) = run_generality(config, progress=False).rows
     assert row["first_met"] == "3000" and row["samples"] == 3000 and row["met"] is True
@@ -151,11 +158,7 @@ def test_sweep_reports_the_first_count_every_seed_meets(tmp_path, monkeypatch):
 
 
 def test_a_sweep_past_the_cases_own_count_finds_where_it_first_meets(tmp_path, monkeypatch):
-    calls = []
-    fake = _fake_run_seed(30_000)
-    monkeypatch.setattr(
-        generality, "run_seed", lambda case, n, s, *a: calls.append((n, s)) or fake(case, n, s)
-    )
+    calls = _record_run_seeds(monkeypatch, 30_000)
     config = GeneralityConfig(
         seeds=2, only=("ninemaze-grid",), samples=50_000, sweep=True, out=tmp_path
     )
@@ -167,11 +170,7 @@ def test_a_sweep_past_the_cases_own_count_finds_where_it_first_meets(tmp_path, m
 
 
 def test_a_sweep_from_a_count_starts_there_and_says_what_it_did_not_try(tmp_path, monkeypatch):
-    calls = []
-    fake = _fake_run_seed(30_000)
-    monkeypatch.setattr(
-        generality, "run_seed", lambda case, n, s, *a: calls.append((n, s)) or fake(case, n, s)
-    )
+    calls = _record_run_seeds(monkeypatch, 30_000)
     config = GeneralityConfig(
         seeds=2,
         only=("ninemaze-grid",),

@@ -353,14 +353,16 @@ def test_vector_wrappers_pretrain_as_the_single_wrapper_does_on_one_sub_env(tmp_
         gym.make_vec(MAZE, 2, vectorization_mode="async", **MAZE_KWARGS)
     )
     made = []  # envs made in this process: the workers' twin, once (not made, then copied)
-    monkeypatch.setattr(gym, "make", lambda *a, make=gym.make, **k: made.append(a) or make(*a, **k))
     try:
-        assert_same_encoder(
-            ACStateVectorObservation(workers, save_dir=tmp_path / "async", **settings)
-        )
+        with monkeypatch.context() as patch:
+            patch.setattr(
+                gym, "make", lambda *a, make=gym.make, **k: made.append(a) or make(*a, **k)
+            )
+            assert_same_encoder(
+                ACStateVectorObservation(workers, save_dir=tmp_path / "async", **settings)
+            )
     finally:
         workers.close()
-        monkeypatch.undo()
     assert len(made) == 1
     dummy = VecACStateObservation(
         make_vec_env(MAZE, 2, env_kwargs=MAZE_KWARGS), save_dir=tmp_path / "dummy", **settings
