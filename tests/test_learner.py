@@ -531,6 +531,68 @@ def test_a_warm_up_at_chance_restarts_narrow():
     assert warm_up_lines(None) == []
 
 
+def record_codebook_starts(monkeypatch) -> list[dict]:
+    """Patch :class:`~acstate_wrapper.training.trainer.Trainer` to record, at each
+    codebook start, the warm-up's last and averaged encoder weights, how many steps the
+    average holds and the step the codebook starts at."""
+    starts: list[dict] = []
+    start_codebook = trainer.Trainer._start_codebook
+    quantizing_from = trainer.Trainer._quantizing_from
+
+    def recording_start(self) -> None:
+        average = self.average
+        starts.append(
+            {
+                "last": [p.detach().clone() for p in self.model.encoder.parameters()],
+                "averaged": None
+                if average is None
+                else [p.detach().clone() for p in average.averaged.module.encoder.parameters()],
+                "n_averaged": None if average is None else int(average.averaged.n_averaged),
+            }
+        )
+        start_codebook(self)
+
+    def recording_quantizing_from(self, step: int) -> None:
+        if step:
+            starts[-1]["step"] = step
+        quantizing_from(self, step)
+
+    monkeypatch.setattr(trainer.Trainer, "_start_codebook", recording_start)
+    monkeypatch.setattr(trainer.Trainer, "_quantizing_from", recording_quantizing_from)
+    return starts
+
+
+def test_the_codebook_starts_from_the_warm_ups_averaged_weights(maze_data, monkeypatch):
+    """The frozen encoder keeps the warm-up's weights averaged over its steps (not its
+    last step's); ``warmup_average=0`` keeps the last step's; a narrow restart begins the
+    average again."""
+    env, train_traj, _ = maze_data
+    config = dataclasses.replace(SMALL, steps=300, num_threads=1)
+    starts = record_codebook_starts(monkeypatch)
+    averaged = train(train_traj, config, env.observation_space, progress=False).model
+    (start,) = starts
+    assert start["n_averaged"] == start["step"] - 1  # every warm-up step, steps 1 to S - 1
+    kept_weights = averaged.encoder.parameters()
+    for kept, mean, last in zip(kept_weights, start["averaged"], start["last"], strict=True):
+        torch.testing.assert_close(kept.detach(), mean, rtol=0, atol=0)
+        assert not torch.equal(mean, last)
+    plain_config = dataclasses.replace(config, warmup_average=0.0)
+    plain = train(train_traj, plain_config, env.observation_space, progress=False).model
+    assert starts[1]["averaged"] is None
+    for kept, last in zip(plain.encoder.parameters(), starts[1]["last"], strict=True):
+        torch.testing.assert_close(kept.detach(), last, rtol=0, atol=0)
+    narrow = dataclasses.replace(
+        TrainConfig(steps=200, batch_size=64, max_k=40, warmup_k=40, eval_every=10),
+        num_threads=1,
+        weigh_inputs="restart",
+    )
+    with pytest.warns(DiscoveryWarning, match="hardly better than chance"):
+        restarted = train(last_action_trajectory(), narrow, progress=False)
+    assert starts[2]["n_averaged"] == starts[2]["step"] - restarted.restarted_at
+    with pytest.raises(ValueError, match="warmup_average"):
+        TrainConfig(warmup_average=1.5)
+
+
 def test_self_diagnosis_flags_a_deliberately_unsettled_run():
     """Twenty gradient steps on 300 samples: the inverse head has not caught up with the
     codes (it predicts far worse than the codes' own counted latent MDP)."""

@@ -57,6 +57,7 @@ from acstate_wrapper.training.parsimony import (
     merge_indistinguishable,
 )
 from acstate_wrapper.training.schedules import LinearRamp, SettleThenRate, UntilStep
+from acstate_wrapper.training.weight_average import WeightAverage
 
 __all__ = [
     "DiscoveryWarning",
@@ -127,6 +128,11 @@ class TrainConfig:
         warmup_tolerance: the least fall of the held-out loss (nats) that counts as one.
         warmup_k: the largest horizon used during the warm-up, where short horizons give
             the strongest signal for finding the controlled features.
+        warmup_average: the decay of the moving average of the weights over the warm-up
+            (each step weighs ``1 - warmup_average``: about the last ``eval_every``
+            steps at 0.99); the codebook starts from the averaged weights, whose features
+            generalise better than one noisy step's (0: from the last weights; see
+            :mod:`acstate_wrapper.training.weight_average`).
         weigh_inputs: when to weigh each input element by how much its change depends on
             the first action (an F statistic over the training part, see
             :mod:`acstate_wrapper.training.action_dependence`), so that the encoder starts
@@ -210,6 +216,7 @@ class TrainConfig:
     warmup_patience: int = 3
     warmup_tolerance: float = 0.01
     warmup_k: int = 4
+    warmup_average: float = 0.99
     weigh_inputs: str = "auto"
     narrow_restart: bool = True
     short_k_fraction: float = 0.5
@@ -258,7 +265,14 @@ class TrainConfig:
             "warmup_tolerance",
         ):
             check_float(getattr(self, name), name, 0.0)
-        for name in ("kl_warmup", "quantize_after", "warmup_limit", "short_k_fraction", "settle"):
+        for name in (
+            "kl_warmup",
+            "quantize_after",
+            "warmup_limit",
+            "warmup_average",
+            "short_k_fraction",
+            "settle",
+        ):
             check_float(getattr(self, name), name, 0.0, 1.0)
         check_float(self.restart_until, "restart_until", 0.0, 1.0)
         check_float(self.memorisation_gap, "memorisation_gap", 0.0)
@@ -431,8 +445,9 @@ class Trainer:
 
     * **warm-up**: the encoder learns without quantization from short horizons; the tile
       selection gate follows the tiles' held-out losses;
-    * **codebook start**: k-means on the learned features, once the warm-up has passed
-      and the gate has settled (:meth:`_warm_up_done`);
+    * **codebook start**: k-means on the learned features (of the warm-up's weights
+      averaged over its last steps), once the warm-up has passed and the gate has
+      settled (:meth:`_warm_up_done`);
     * **settle**: the encoder is frozen while the inverse head adapts to the codes;
     * **refine**: the KL weight ramps up, horizons reach ``max_k``, close codes merge at
       each validation, early stopping keeps the best checkpoint and the memorisation
@@ -483,6 +498,7 @@ class Trainer:
         self.n_eval = min(2048, max(256, len(eligible_steps(val_part))))
         self.narrow = False  # warming up on one-step pairs without the bottleneck's noise
         self.restarted_at: int | None = None
+        self.average: WeightAverage | None = None  # of the warm-up's weights, from its start
         self._build_probes()
         self.warmup = Plateau(config.warmup_patience, config.warmup_tolerance)
         self.settled = Plateau(SETTLED_VALIDATIONS, config.warmup_tolerance)
@@ -733,6 +749,7 @@ class Trainer:
         for name, parameter in self.model.named_parameters():
             parameter.copy_(fresh[name])
         self.optimiser = _optimiser(self.model, self.config.lr)
+        self.average = None
 
     def _set_narrow(self, narrow: bool) -> None:
         """Enter or leave the narrow warm-up: its horizons, probes and plateau."""
@@ -743,12 +760,14 @@ class Trainer:
 
     @torch.no_grad()
     def _start_codebook(self) -> None:
-        """Start the codebook from k-means on features of evenly spaced steps, doubling
-        its size while quantizing costs more held-out inverse loss than
-        ``capacity_tolerance`` allows (at most :data:`MAX_CODES`, and one code per
-        :data:`STEPS_PER_CODE` steps clustered). Then, if the encoder stays frozen, cache
-        its output."""
+        """Start the codebook from k-means on the features of evenly spaced steps, read
+        with the warm-up's averaged weights (``warmup_average``), doubling its size while
+        quantizing costs more held-out inverse loss than ``capacity_tolerance`` allows (at
+        most :data:`MAX_CODES`, and one code per :data:`STEPS_PER_CODE` steps clustered).
+        Then, if the encoder stays frozen, cache its output."""
         model, config = self.model, self.config
+        if self.average is not None:
+            self.average.copy_to(model)
         features = self._spread_features()
         limit = max(model.n_codes, min(MAX_CODES, len(features) // STEPS_PER_CODE))
         tolerance = config.capacity_tolerance * math.log(model.config.n_actions)
@@ -813,6 +832,10 @@ class Trainer:
         self.optimiser.zero_grad(set_to_none=True)
         loss.backward()
         self.optimiser.step()
+        if not self.quantizing and config.warmup_average > 0:
+            if self.average is None:
+                self.average = WeightAverage(self.model, config.warmup_average)
+            self.average.update(self.model)
         main = float(terms[self.objective.main_loss].detach())
         self.running_loss = 0.9 * self.running_loss + 0.1 * main if step > 1 else main
 
