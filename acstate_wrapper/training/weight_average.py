@@ -10,11 +10,13 @@ Early on the average weighs the steps so far polynomially (``2 / (t + 1)`` for t
 ``t``-th step, Shamir and Zhang's polynomial-decay averaging), so a short warm-up is not
 anchored to its initial weights; from then on each step weighs ``1 - decay``.
 
-Measured (FrozenLakeOverlay, 20,000 samples, seeds 2 and 3, ``benchmarks/results/NOTES.md``,
-session 35): the held-out short-horizon loss at the codebook's start falls from 0.680 to
-0.652 and from 0.651 to 0.641 nats with the average, and the runs end at 100.00% and
-99.93% held out with 0.18% and 0.30% DDE, against 99.93% and 1.91%, 99.97% and 1.21%
-from the last weights.
+Measured (``benchmarks/results/NOTES.md``, session 35, 5 seeds a case): the held-out
+short-horizon loss at the codebook's start falls on every run probed (FrozenLakeOverlay
+seeds 0-4 by 0.010-0.028 nats); DistractorArmSmall at 14,000 samples meets the paper's
+figures on every seed (worst 99.97% held out, 0.14% DDE, against 99.70% and 1.22% from
+the last weights); CliffWalkingOverlay's worst seed gives 99.33% and 13.15% DDE, against
+98.90% and 16.88%; FrozenLakeOverlay meets on 3 seeds of 5, against 2, though its worst
+DDE rises from 1.92% to 2.73% (a frame or two of 3,000).
 
 Example:
     >>> import torch
