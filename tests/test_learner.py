@@ -546,8 +546,8 @@ def record_codebook_starts(monkeypatch) -> list[dict]:
                 "last": [p.detach().clone() for p in self.model.encoder.parameters()],
                 "averaged": None
                 if average is None
-                else [p.detach().clone() for p in average.averaged.module.encoder.parameters()],
-                "n_averaged": None if average is None else int(average.averaged.n_averaged),
+                else [p.clone() for p in average.named("encoder.")],
+                "n_averaged": None if average is None else average.count,
             }
         )
         start_codebook(self)

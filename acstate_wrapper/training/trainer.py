@@ -835,7 +835,8 @@ class Trainer:
         if not self.quantizing and config.warmup_average > 0:
             if self.average is None:
                 self.average = WeightAverage(self.model, config.warmup_average)
-            self.average.update(self.model)
+            else:
+                self.average.update()
         main = float(terms[self.objective.main_loss].detach())
         self.running_loss = 0.9 * self.running_loss + 0.1 * main if step > 1 else main
 

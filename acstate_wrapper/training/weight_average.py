@@ -3,8 +3,9 @@
 The encoder is frozen once the codebook starts (``TrainConfig.finetune_lr`` 0), so its
 features are those of one step of a noisy optimisation, stopped where the held-out loss
 stops falling, just before it would memorise the exogenous noise. An exponential moving
-average of the weights (Polyak averaging, here :class:`torch.optim.swa_utils.AveragedModel`)
-is that optimisation's mean over its last steps: the same features with the step-to-step
+average of the weights (Polyak averaging; as :class:`torch.optim.swa_utils.AveragedModel`
+does, but on the parameters alone, with no walk of the modules at each step of the hot
+loop) is that optimisation's mean over its last steps: the same features with the step-to-step
 noise averaged out, which generalise better to frames the training run never showed.
 Early on the average weighs the steps so far polynomially (``2 / (t + 1)`` for the
 ``t``-th step, Shamir and Zhang's polynomial-decay averaging), so a short warm-up is not
@@ -21,10 +22,11 @@ DDE rises from 1.92% to 2.73% (a frame or two of 3,000).
 Example:
     >>> import torch
     >>> model = torch.nn.Linear(1, 1, bias=False)
+    >>> _ = model.weight.data.fill_(0.0)
     >>> average = WeightAverage(model, decay=0.5)
-    >>> for value in (0.0, 3.0, 6.0):
+    >>> for value in (3.0, 6.0):
     ...     _ = model.weight.data.fill_(value)
-    ...     average.update(model)
+    ...     average.update()
     >>> average.copy_to(model)
     >>> model.weight.item()
     4.0
@@ -33,33 +35,35 @@ Example:
 from __future__ import annotations
 
 import torch
-from torch.optim.swa_utils import AveragedModel
 
 
 class WeightAverage:
-    """An exponential moving average of a model's parameters (buffers follow the model)."""
+    """An exponential moving average of a model's parameters, from their values now."""
 
     def __init__(self, model: torch.nn.Module, decay: float) -> None:
         self.decay = decay
-        self.averaged = AveragedModel(model, multi_avg_fn=self._average)
+        self.names = [name for name, _ in model.named_parameters()]
+        self.parameters = [parameter.detach() for parameter in model.parameters()]
+        self.averaged = [parameter.clone() for parameter in self.parameters]
+        self.count = 1  # the steps averaged in
 
-    def _average(
-        self, averaged: list[torch.Tensor], current: list[torch.Tensor], n_averaged: torch.Tensor
-    ) -> None:
-        """Move the average towards the current weights: by ``2 / (t + 1)`` at the
-        ``t``-th update, at least by ``1 - decay``."""
-        weight = max(1.0 - self.decay, 2.0 / (float(n_averaged) + 2.0))
-        for average, value in zip(averaged, current, strict=True):
+    @torch.no_grad()
+    def update(self) -> None:
+        """Average in the parameters' current values: by ``2 / (t + 1)`` at the ``t``-th
+        step, at least by ``1 - decay``."""
+        weight = max(1.0 - self.decay, 2.0 / (self.count + 2.0))
+        for average, value in zip(self.averaged, self.parameters, strict=True):
             average.lerp_(value, weight)
+        self.count += 1
 
-    def update(self, model: torch.nn.Module) -> None:
-        """Average in the model's current parameters."""
-        self.averaged.update_parameters(model)
+    def named(self, prefix: str = "") -> list[torch.Tensor]:
+        """The averaged parameters whose names start with ``prefix``, in the model's order."""
+        return [
+            a for name, a in zip(self.names, self.averaged, strict=True) if name.startswith(prefix)
+        ]
 
     @torch.no_grad()
     def copy_to(self, model: torch.nn.Module) -> None:
         """Set the model's parameters to the average."""
-        for average, parameter in zip(
-            self.averaged.module.parameters(), model.parameters(), strict=True
-        ):
+        for average, parameter in zip(self.averaged, model.parameters(), strict=True):
             parameter.copy_(average)
