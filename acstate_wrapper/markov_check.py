@@ -11,7 +11,9 @@ given; and, given one, how well a forward model predicts them) and says when to
 retrain with ``--objective acdf``. Stochastic dynamics, and codes that
 change at random on held-out frames, spread a pair's next codes too; given the training
 codes, :func:`history_gain` tells merged states apart from both: only for merged states
-does the step before predict the next code better.
+does the step before predict the next code better. The pairs seen too seldom to count
+in that figure are weighed apart (:class:`RarelySeenPairs`): where their transitions
+spread more than the others', the codes of rarely seen states are not to be trusted.
 
 Example:
     >>> codes = np.array([0, 1, 0, 1, 0, 1, 0])     # 0 -> 1 -> 0 ...: deterministic
@@ -82,6 +84,96 @@ class SplitPair:
     successors: dict[int, int]
 
 
+@dataclass(frozen=True)
+class RarelySeenPairs:
+    """How consistent the codes of rarely seen states are: the training codes' (code,
+    action) pairs seen at least twice but fewer than ``min_count`` times, which the
+    determinism figure leaves out, against the pairs seen more often.
+
+    A random walk reaches some states seldom (CliffWalking's far cells: 12-54 of 16,000
+    training frames); where the encoder does not tell them apart, their frames spread
+    over the codes of their neighbours, and their pairs' transitions spread too. They
+    take too small a share of the transitions to move the determinism figure, yet the
+    dynamics difference error weighs every visited pair alike. Measured on the generality
+    benchmark's training runs (``benchmarks/results/NOTES.md``, session 36): the seeds
+    that met their targets kept 100% of such pairs' transitions on their likeliest next
+    code (NineMaze's grid at 3,000 samples: 874 transitions of 72 pairs) or had none
+    (the arm, ResetMaze), while 8 seeds of CliffWalking's and FrozenLake8x8's overlays
+    and CliffWalking's panel, at 1.2-18% DDE, kept 75-94%. Wrong frames of commonly seen
+    states under unseen noise (FrozenLakeOverlay seed 0: 4 of 3,000 held out) are out
+    of its reach.
+
+    Attributes:
+        determinism: the share of those pairs' transitions that go to their pair's
+            likeliest next code (counted on the same transitions, so it leans high).
+        transitions: how many transitions they hold.
+        pairs: how many such pairs there are.
+        reference: the same share over the pairs seen ``min_count`` times or more
+            (1 where there are none).
+        threshold: the determinism threshold of the Markov check.
+    """
+
+    determinism: float
+    transitions: int
+    pairs: int
+    reference: float
+    threshold: float = DETERMINISM_THRESHOLD
+
+    @property
+    def standard_error(self) -> float:
+        """The binomial standard error of :attr:`determinism`."""
+        share = self.determinism
+        return math.sqrt(share * (1.0 - share) / self.transitions)
+
+    @property
+    def spread(self) -> bool:
+        """Whether the rarely seen pairs fall below the threshold and below the others'
+        share by ``1 - threshold`` and two standard errors: not the environment's own
+        stochasticity (which spreads every pair's transitions), but codes that do not
+        hold rarely seen states apart.
+
+        Example:
+            >>> RarelySeenPairs(0.94, 500, 50, reference=1.0).spread
+            True
+            >>> RarelySeenPairs(0.8, 10, 4, reference=1.0).spread   # too few to tell
+            False
+        """
+        gap = self.reference - self.determinism
+        return self.determinism < self.threshold and clearly_above(
+            gap, self.standard_error, 1.0 - self.threshold
+        )
+
+    def message(self) -> str:
+        """The finding and its fix, for a report."""
+        return (
+            f"the codes of rarely seen states are not consistent: {100 * self.determinism:.1f}% "
+            f"of the {self.transitions} training transitions of the {self.pairs} (code, action) "
+            "pairs seen fewer than the Markov check's count go to their pair's likeliest next "
+            f"code, against {100 * self.reference:.1f}% for the pairs seen more often; the "
+            "encoder does not tell those states apart, so their codes and dynamics are not to "
+            "be trusted; collect more samples, or samples that reach those states more often"
+        )
+
+
+def rarely_seen_pairs(
+    counted: Successors, min_count: int, threshold: float = DETERMINISM_THRESHOLD
+) -> RarelySeenPairs | None:
+    """:class:`RarelySeenPairs` of counted transitions (None where no pair was seen at
+    least twice and fewer than ``min_count`` times)."""
+    rare = (counted.totals >= 2) & (counted.totals < min_count)
+    if not rare.any():
+        return None
+    well = counted.totals >= min_count
+    reference = counted.top_counts[well].sum() / counted.totals[well].sum() if well.any() else 1.0
+    return RarelySeenPairs(
+        determinism=float(counted.top_counts[rare].sum() / counted.totals[rare].sum()),
+        transitions=int(counted.totals[rare].sum()),
+        pairs=int(rare.sum()),
+        reference=float(reference),
+        threshold=threshold,
+    )
+
+
 @dataclass
 class MarkovReport:
     """What :func:`markov_check` found.
@@ -107,6 +199,8 @@ class MarkovReport:
         two_step: :func:`two_step_excess` against the training codes, or None.
         on_training: whether the pairs' likeliest next codes were counted on the
             training codes.
+        rarely_seen: the training codes' rarely seen pairs (:class:`RarelySeenPairs`),
+            or None (not given them, or no such pair).
     """
 
     determinism: float
@@ -120,6 +214,7 @@ class MarkovReport:
     history_gain_error: float | None = None
     on_training: bool = False
     two_step: TwoStepExcess | None = None
+    rarely_seen: RarelySeenPairs | None = None
 
     @property
     def merges_states(self) -> bool:
@@ -141,7 +236,13 @@ class MarkovReport:
         )
 
     def message(self) -> str:
-        """One paragraph for a report: the finding and, if not Markov, the fix."""
+        """One paragraph for a report: the finding and, if not Markov, the fix; then
+        whether the codes of rarely seen states are consistent, where they are not."""
+        rare = self.rarely_seen
+        caveat = f" Besides, {rare.message()}." if rare is not None and rare.spread else ""
+        return self._verdict() + caveat
+
+    def _verdict(self) -> str:
         if self.markov is None:
             return (
                 "The Markov check could not tell: no (code, action) pair was seen "
@@ -605,6 +706,7 @@ def check_steps(
     if differences is not None:
         gain, gain_error = float(differences.mean()), _standard_error(differences)
     two_step = None if fitted is None else two_step_excess(fitted, held_out, n_actions)
+    rarely_seen = None if fitted is None else rarely_seen_pairs(counted_on, min_count, threshold)
     return MarkovReport(
         determinism=determinism,
         transitions=counted,
@@ -617,4 +719,5 @@ def check_steps(
         history_gain_error=gain_error,
         on_training=fitted is not None,
         two_step=two_step,
+        rarely_seen=rarely_seen,
     )

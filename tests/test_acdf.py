@@ -389,6 +389,47 @@ def test_markov_check_tells_codes_that_change_at_random_from_stochastic_dynamics
     assert "(stochastic dynamics) or codes" in truth.message()
 
 
+def _cliff_walk(steps, seed=0, slips=False):
+    """A 31-state line: actions 0 and 1 move on (with ``slips``, two cells half the time),
+    action 2 falls back to 0, so state s is seen about (2/3)^s as often as the start."""
+    rng = np.random.default_rng(seed)
+    states, actions = [0], rng.integers(3, size=steps)
+    for a in actions:
+        step = 1 + int(slips and rng.random() < 0.5)
+        states.append(0 if a == 2 else min(states[-1] + step, 30))
+    return np.array(states), actions, rng
+
+
+def test_markov_check_weighs_the_codes_of_rarely_seen_states_apart():
+    """Frames of the far, rarely seen cells coded as their neighbour's: too few to move the
+    determinism figure, but their pairs' transitions spread where the others' do not."""
+
+    def check(codes, actions):
+        fitted = CodedSteps.along(codes[:16001], actions[:16000])
+        return markov_check(codes[16000:], actions[16000:], fitted=fitted)
+
+    states, actions, rng = _cliff_walk(20_000)
+    truth = check(states, actions)
+    assert truth.markov and truth.rarely_seen.transitions > 100
+    assert truth.rarely_seen.determinism == 1.0 and not truth.rarely_seen.spread
+    assert "rarely seen" not in truth.message()
+    far = (states >= 10) & (rng.random(len(states)) < 0.2)
+    report = check(np.where(far, states - 1, states), actions)
+    assert report.markov and report.determinism > 0.99  # the common pairs pass
+    rare = report.rarely_seen
+    assert rare.spread and rare.determinism < 0.9 and rare.reference > 0.99
+    assert "codes of rarely seen states are not consistent" in report.message()
+    assert "collect more samples" in report.message()
+    # slips spread every pair: the rarely seen ones no more than the others
+    slippery = check(*_cliff_walk(20_000, slips=True)[:2])
+    assert not slippery.markov and not slippery.rarely_seen.spread
+    # a pair seen once cannot spread: with none seen twice there is nothing to weigh, and
+    # without the training codes nothing is weighed either
+    ring, still = np.arange(41) % 40, np.zeros(40, np.int64)
+    assert markov_check(ring, still, fitted=CodedSteps.along(ring, still)).rarely_seen is None
+    assert markov_check(states, actions).rarely_seen is None
+
+
 def test_history_gain_counts_only_transitions_with_a_step_before():
     states, actions = _walk(CONSTRUCTIONS["periodic"](), 2000, seed=2)
     tied = np.array([0, 1, 1, 2, 2])[states]  # AC-State's tie: {1, 2} and {3, 4} merged

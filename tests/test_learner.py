@@ -23,7 +23,7 @@ from acstate_wrapper.checkpoint import (
 from acstate_wrapper.data import Trajectory, collect_random, sample_pairs, segment_horizon
 from acstate_wrapper.jobs.discover import discover, score
 from acstate_wrapper.jobs.reports import encoder_lines, warm_up_lines
-from acstate_wrapper.markov_check import TwoStepExcess
+from acstate_wrapper.markov_check import RarelySeenPairs, TwoStepExcess
 from acstate_wrapper.metrics import evaluate_codes
 from acstate_wrapper.nn.bottleneck import BottleneckConfig
 from acstate_wrapper.nn.encoders import (
@@ -492,6 +492,13 @@ def test_diagnosis_problems_from_hand_values():
     # the threshold follows the 99% accuracy a result needs: 97% of transitions is spread
     assert list(dataclasses.replace(spread, determinism=0.97).problems_by_kind) == ["random"]
     assert dataclasses.replace(spread, determinism=0.985).problems == []
+    # rarely seen pairs that spread where the others do not: their codes are not trusted
+    rare = dataclasses.replace(scored, rarely_seen=RarelySeenPairs(0.93, 450, 50, 1.0))
+    assert list(rare.problems_by_kind) == ["rare"]
+    assert "93.0% of the 450 training transitions" in rare.problems[0]
+    assert rare.as_dict()["rarely_seen"]["transitions"] == 450
+    consistent = RarelySeenPairs(1.0, 874, 72, 1.0)  # NineMaze's grid at 3,000 samples
+    assert dataclasses.replace(scored, rarely_seen=consistent).problems == []
 
 
 def last_action_trajectory(steps: int = 3000, n_actions: int = 4, seed: int = 0) -> Trajectory:

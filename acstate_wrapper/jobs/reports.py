@@ -289,6 +289,13 @@ def diagnosis_figures(diagnosis: dict[str, Any]) -> str:
                 f"{100 * two_step['excess']:+.1f}%"
             )
         )
+    if diagnosis.get("rarely_seen") is not None:
+        rare = diagnosis["rarely_seen"]
+        figures.append(
+            "training block's transitions of rarely seen (code, action) pairs to their "
+            f"likeliest next code {100 * rare['determinism']:.1f}% of {rare['transitions']} "
+            f"(the other pairs' {100 * rare['reference']:.1f}%)"
+        )
     if diagnosis.get("seed_agreement") is not None:
         figures.append(
             f"adjusted Rand index with another seed's held-out codes "

@@ -38,6 +38,7 @@ from acstate_wrapper.data import eligible_steps
 from acstate_wrapper.markov_check import (
     DETERMINISM_THRESHOLD,
     CodedSteps,
+    RarelySeenPairs,
     TwoStepExcess,
     check_steps,
     merges_states,
@@ -108,6 +109,11 @@ class TrainDiagnosis:
             ``determinism`` below the threshold and no merged states, whether codes change
             at random (:func:`~acstate_wrapper.markov_check.changes_at_random`) rather
             than follow stochastic dynamics.
+        rarely_seen: the training block's (code, action) pairs seen too seldom for
+            ``determinism``, against the others
+            (:class:`~acstate_wrapper.markov_check.RarelySeenPairs`; None before the
+            codebook starts or without such pairs): whether the codes of rarely seen
+            states spread.
     """
 
     short_horizon_loss: float | None
@@ -122,6 +128,7 @@ class TrainDiagnosis:
     history_gain: float | None = None
     history_gain_error: float | None = None
     two_step: TwoStepExcess | None = None
+    rarely_seen: RarelySeenPairs | None = None
 
     @property
     def problems(self) -> list[str]:
@@ -131,10 +138,11 @@ class TrainDiagnosis:
     @property
     def problems_by_kind(self) -> dict[str, str]:
         """:attr:`problems` keyed by kind: ``"chance"``, ``"gate"``, ``"memorised"``,
-        ``"blocks"``, ``"counted"``, ``"markov"``, ``"random"``, ``"seeds"``."""
+        ``"blocks"``, ``"counted"``, ``"markov"``, ``"random"``, ``"rare"``,
+        ``"seeds"``."""
         loss, chance, gap = self.short_horizon_loss, self.chance_loss, self.counted_gap
         agreement, seeds, gate = self.block_agreement, self.seed_agreement, self.gate_weight
-        determinism, gain = self.determinism, self.history_gain
+        determinism, gain, rare = self.determinism, self.history_gain, self.rarely_seen
         checks: list[tuple[str, bool, Callable[[], str]]] = [
             (
                 "chance",
@@ -204,6 +212,11 @@ class TrainDiagnosis:
                 and determinism < DETERMINISM_THRESHOLD
                 and not merges_states(determinism, gain, gain_error=self.history_gain_error),
                 lambda: self._random_codes_text(),
+            ),
+            (
+                "rare",
+                rare is not None and rare.spread,
+                lambda: rare.message() if rare is not None else "",
             ),
             (
                 "seeds",
@@ -427,4 +440,5 @@ def diagnose(
         history_gain=markov.history_gain,
         history_gain_error=markov.history_gain_error,
         two_step=markov.two_step,
+        rarely_seen=markov.rarely_seen,
     )
