@@ -111,6 +111,9 @@ class RarelySeenPairs:
         reference: the same share over the pairs seen ``min_count`` times or more
             (1 where there are none).
         threshold: the determinism threshold of the Markov check.
+        min_count: the Markov check's count of a well-seen pair; fewer transitions in
+            all than that are too few to tell (TaxiOverlay seed 1: 4 of 7 to the
+            likeliest next code).
     """
 
     determinism: float
@@ -118,6 +121,7 @@ class RarelySeenPairs:
     pairs: int
     reference: float
     threshold: float = DETERMINISM_THRESHOLD
+    min_count: int = 20
 
     @property
     def standard_error(self) -> float:
@@ -127,20 +131,22 @@ class RarelySeenPairs:
 
     @property
     def spread(self) -> bool:
-        """Whether the rarely seen pairs fall below the threshold and below the others'
-        share by ``1 - threshold`` and two standard errors: not the environment's own
-        stochasticity (which spreads every pair's transitions), but codes that do not
-        hold rarely seen states apart.
+        """Whether the rarely seen pairs, on ``min_count`` transitions or more, fall below
+        the threshold and below the others' share by ``1 - threshold`` and two standard
+        errors: not the environment's own stochasticity (which spreads every pair's
+        transitions), but codes that do not hold rarely seen states apart.
 
         Example:
             >>> RarelySeenPairs(0.94, 500, 50, reference=1.0).spread
             True
-            >>> RarelySeenPairs(0.8, 10, 4, reference=1.0).spread   # too few to tell
+            >>> RarelySeenPairs(0.5, 10, 4, reference=1.0).spread   # too few to tell
             False
         """
         gap = self.reference - self.determinism
-        return self.determinism < self.threshold and clearly_above(
-            gap, self.standard_error, 1.0 - self.threshold
+        return (
+            self.transitions >= self.min_count
+            and self.determinism < self.threshold
+            and clearly_above(gap, self.standard_error, 1.0 - self.threshold)
         )
 
     def message(self) -> str:
@@ -171,6 +177,7 @@ def rarely_seen_pairs(
         pairs=int(rare.sum()),
         reference=float(reference),
         threshold=threshold,
+        min_count=min_count,
     )
 
 

@@ -499,6 +499,8 @@ def test_diagnosis_problems_from_hand_values():
     assert rare.as_dict()["rarely_seen"]["transitions"] == 450
     consistent = RarelySeenPairs(1.0, 874, 72, 1.0)  # NineMaze's grid at 3,000 samples
     assert dataclasses.replace(scored, rarely_seen=consistent).problems == []
+    few = RarelySeenPairs(4 / 7, 7, 3, 1.0)  # fewer transitions than a well-seen pair's 20
+    assert dataclasses.replace(scored, rarely_seen=few).problems == []
 
 
 def last_action_trajectory(steps: int = 3000, n_actions: int = 4, seed: int = 0) -> Trajectory:

@@ -253,6 +253,11 @@ def diagnosis_figures(diagnosis: dict[str, Any]) -> str:
     Example:
         >>> diagnosis_figures({"block_agreement": 0.98, "seed_agreement": None})
         'Agreement of the codes between the training and held-out blocks 0.980.'
+        >>> diagnosis_figures(
+        ...     {"rarely_seen": {"determinism": 0.937, "transitions": 524, "reference": 1.0}}
+        ... )  # doctest: +NORMALIZE_WHITESPACE
+        "Training block's transitions of rarely seen (code, action) pairs to their likeliest
+        next code 93.7% of 524 (the other pairs' 100.0%)."
     """
     figures = []
     if diagnosis.get("short_horizon_loss") is not None:
