@@ -143,6 +143,7 @@ class TrainDiagnosis:
         loss, chance, gap = self.short_horizon_loss, self.chance_loss, self.counted_gap
         agreement, seeds, gate = self.block_agreement, self.seed_agreement, self.gate_weight
         determinism, gain, rare = self.determinism, self.history_gain, self.rarely_seen
+        rare_text = rare.message() if rare is not None and rare.spread else ""
         checks: list[tuple[str, bool, Callable[[], str]]] = [
             (
                 "chance",
@@ -215,8 +216,8 @@ class TrainDiagnosis:
             ),
             (
                 "rare",
-                rare is not None and rare.spread,
-                lambda: rare.message() if rare is not None else "",
+                bool(rare_text),
+                lambda: rare_text,
             ),
             (
                 "seeds",
