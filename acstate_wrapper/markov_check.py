@@ -44,6 +44,11 @@ a result needs to be trusted) keeps about 0.98 of transitions, both ends right. 
 on the generality benchmark (5 seeds a case): every seed that met its targets scored
 99.8-100%; FrozenLake8x8Overlay's, at 10-20% DDE, 96.1-98.6%, which 0.95 let pass."""
 
+MIN_PAIR_COUNT = 20
+"""The transitions a (code, action) pair needs to be judged by the Markov check; fewer
+transitions than this in all are also too few for the rarely seen pairs' share (TaxiOverlay
+seed 1: 4 of 7 to the likeliest next code)."""
+
 FORWARD_FLOOR = 1e-6
 """The forward model's probability of a held-out transition it never predicted."""
 
@@ -112,8 +117,7 @@ class RarelySeenPairs:
             (1 where there are none).
         threshold: the determinism threshold of the Markov check.
         min_count: the Markov check's count of a well-seen pair; fewer transitions in
-            all than that are too few to tell (TaxiOverlay seed 1: 4 of 7 to the
-            likeliest next code).
+            all than that are too few to tell (:data:`MIN_PAIR_COUNT`).
     """
 
     determinism: float
@@ -121,7 +125,7 @@ class RarelySeenPairs:
     pairs: int
     reference: float
     threshold: float = DETERMINISM_THRESHOLD
-    min_count: int = 20
+    min_count: int = MIN_PAIR_COUNT
 
     @property
     def standard_error(self) -> float:
@@ -216,7 +220,7 @@ class MarkovReport:
     forward_loss: float | None = None
     markov: bool | None = True
     threshold: float = DETERMINISM_THRESHOLD
-    min_count: int = 20
+    min_count: int = MIN_PAIR_COUNT
     history_gain: float | None = None
     history_gain_error: float | None = None
     on_training: bool = False
@@ -573,7 +577,7 @@ def markov_check(
     n_actions: int | None = None,
     forward_probs: np.ndarray | None = None,
     valid: np.ndarray | None = None,
-    min_count: int = 20,
+    min_count: int = MIN_PAIR_COUNT,
     threshold: float = DETERMINISM_THRESHOLD,
     fitted: CodedSteps | None = None,
 ) -> MarkovReport:
@@ -653,7 +657,7 @@ def check_steps(
     held_out: CodedSteps,
     n_actions: int,
     fitted: CodedSteps | None = None,
-    min_count: int = 20,
+    min_count: int = MIN_PAIR_COUNT,
     threshold: float = DETERMINISM_THRESHOLD,
     forward_loss: float | None = None,
 ) -> MarkovReport:
